@@ -1,0 +1,40 @@
+"""Domain errors raised by the bpy-free core.
+
+The Blender layer catches :class:`VolrayError` and turns it into one ``ERROR``
+report; the headless scripts print its message on one line and exit non-zero.
+Each subclass names what went wrong so a caller can react to the kind.
+"""
+
+from __future__ import annotations
+
+
+class VolrayError(Exception):
+    """Base class of every error the core raises on purpose."""
+
+
+class VolumeError(VolrayError):
+    """A volume is malformed: wrong rank, empty, or inconsistent metadata."""
+
+
+class ReaderError(VolrayError):
+    """A file could not be read as a volume (missing, corrupt, unsupported)."""
+
+
+class TransferFunctionError(VolrayError):
+    """A transfer function or preset is malformed or unknown."""
+
+
+class CameraError(VolrayError):
+    """Camera parameters cannot define a view (zero direction, bad field of view)."""
+
+
+class SettingsError(VolrayError):
+    """A render setting is out of range (size, step, threshold, brick, variant)."""
+
+
+class DeviceError(VolrayError):
+    """No usable OpenCL platform or device, or the device failed during work."""
+
+
+class KernelBuildError(DeviceError):
+    """An OpenCL program failed to build; the message carries the build log."""

@@ -1,0 +1,280 @@
+"""Drives the ray-casting kernels on one OpenCL device.
+
+A :class:`Renderer` owns a context and a profiling queue and keeps what can be
+reused between renders: the volume on the device (in its smallest exact type),
+the brick min/max table (per volume and brick size), the brick visibility and
+the step table (per transfer function and step), and the output buffers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..bricks import brick_ranges, visible_bricks
+from ..camera import Camera, box_footprint
+from ..errors import DeviceError, SettingsError
+from ..settings import RenderSettings, check_variant
+from ..transfer import LUT_SIZE, TransferFunction
+from ..volume import Volume
+from .devices import describe, import_pyopencl
+from .programs import PROGRAMS, ProgramCache
+
+log = logging.getLogger(__name__)
+
+_F4 = (np.float32, 4)
+_I4 = (np.int32, 4)
+#: Mirror of ``Params`` in kernels/volray.h (float4/int4 only: no padding anywhere).
+PARAMS_DTYPE = np.dtype([
+    ("eye", _F4), ("forward", _F4), ("right", _F4), ("up", _F4), ("box_min", _F4), ("box_max", _F4),
+    ("spacing", _F4), ("origin", _F4), ("shading", _F4), ("misc", _F4),
+    ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4),
+])
+
+#: Kernel file of each variant.
+SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "FAST": "fast.cl"}
+
+#: Integer dtypes kept as integers on the device, with the OpenCL type that holds them.
+_INT_STORAGE = ((np.uint8, "uchar"), (np.uint16, "ushort"), (np.int16, "short"))
+
+
+@dataclass
+class RenderResult:
+    """One render: the image, what the kernel counted, and how long it took."""
+
+    image: np.ndarray
+    variant: str
+    counters: dict
+    kernel_s: float
+    wall_s: float
+    device: str
+    build_options: list[str]
+    storage: dict
+    rect: tuple[int, int, int, int]
+    notes: list[str] = field(default_factory=list)
+
+
+def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float]:
+    """The array the device holds, its OpenCL type, and the scale/offset to 0..1.
+
+    Integer volumes stay integers when a 1-, 2-byte type holds every value
+    exactly (a 512^3 uint8 CT needs 128 MiB, not 512 MiB); the kernel maps them
+    to 0..1.  Anything else is normalised to float32 on the host, NaN kept.
+    """
+    data = volume.data
+    lo, hi = volume.value_range
+    scale = 1.0 / (hi - lo) if hi > lo else 0.0
+    if np.issubdtype(data.dtype, np.integer):
+        dmin, dmax = int(data.min()), int(data.max())
+        for np_type, cl_type in _INT_STORAGE:
+            info = np.iinfo(np_type)
+            if info.min <= dmin and dmax <= info.max:
+                return np.ascontiguousarray(data, dtype=np_type), cl_type, scale, -lo * scale
+    return volume.normalized(), "float", 1.0, 0.0
+
+
+def _content_key(volume: Volume) -> tuple:
+    """Identity of a volume's content for the device caches (volumes are treated as immutable)."""
+    data = volume.data
+    return (id(data), data.__array_interface__["data"][0], data.shape, str(data.dtype), tuple(volume.value_range),
+            volume.spacing, volume.origin)
+
+
+def _table_key(table: np.ndarray) -> str:
+    return hashlib.blake2b(table.tobytes(), digest_size=16).hexdigest()
+
+
+class Renderer:
+    """Ray-casts volumes on one OpenCL device.
+
+    Parameters
+    ----------
+    device : pyopencl.Device
+        Where the kernels run.
+    sequential : bool
+        Launch one work-item per work-group (the sequential baseline on a
+        one-compute-unit sub-device).
+    local_size : tuple of int, optional
+        Work-group shape for parallel launches; ``None`` lets the driver pick.
+    """
+
+    def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
+                 programs: ProgramCache = PROGRAMS) -> None:
+        cl = import_pyopencl()
+        self.cl = cl
+        self.device = device
+        self.sequential = sequential
+        self.local_size = (1, 1) if sequential else local_size
+        self.programs = programs
+        try:
+            self.context = cl.Context([device])
+            self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
+        except cl.Error as exc:
+            raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {exc}; pick another device") from None
+        self.info = describe(device)
+        self._volume: tuple | None = None
+        self._table: dict[str, object] = {}
+        self._ranges: dict[tuple, np.ndarray] = {}
+        self._visible: dict[tuple, object] = {}
+        self._outputs: dict[tuple, tuple] = {}
+        self.uploads = 0  # volume uploads, so tests can assert reuse
+
+    # ------------------------------------------------------------ device data
+    def _volume_buffer(self, volume: Volume):
+        key = _content_key(volume)
+        if self._volume is not None and self._volume[0] == key:
+            return self._volume[1:]
+        cl = self.cl
+        voxels = volume.data.size
+        if voxels >= 2**31:
+            raise DeviceError(f"volume '{volume.name}' has {voxels} voxels; the kernels index at most 2^31-1: "
+                              "downsample or crop it on import")
+        array, cl_type, scale, offset = choose_storage(volume)
+        limit = int(self.device.max_mem_alloc_size)
+        if array.nbytes > limit:
+            raise DeviceError(
+                f"volume '{volume.name}' needs {array.nbytes / 2**20:.0f} MiB on the device but "
+                f"{self.info['name']} allows {limit / 2**20:.0f} MiB per buffer: downsample on import, crop, "
+                "or pick another device")
+        self._volume = None  # release the old buffer before allocating the new one
+        try:
+            buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=array)
+        except cl.Error as exc:
+            raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
+                              "another device") from None
+        storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(volume.data.dtype)}
+        self._volume = (key, buf, storage, scale, offset)
+        self._ranges.clear()
+        self._visible.clear()
+        self.uploads += 1
+        return self._volume[1:]
+
+    def _table_buffer(self, table: np.ndarray):
+        key = _table_key(table)
+        buf = self._table.get(key)
+        if buf is None:
+            if len(self._table) > 16:
+                self._table.clear()
+            buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
+                                 hostbuf=table)
+            self._table[key] = buf
+        return buf, key
+
+    def _brick_buffer(self, volume: Volume, brick: int, table: np.ndarray, table_key: str):
+        rkey = (_content_key(volume), brick)
+        ranges = self._ranges.get(rkey)
+        if ranges is None:
+            ranges = brick_ranges(volume, brick)
+            self._ranges[rkey] = ranges
+        vkey = (rkey, table_key)
+        entry = self._visible.get(vkey)
+        if entry is None:
+            visible = visible_bricks(ranges, table)
+            buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
+                                 hostbuf=np.ascontiguousarray(visible))
+            entry = (buf, visible)
+            self._visible[vkey] = entry
+        return entry, ranges.shape[:3]
+
+    def _output_buffers(self, width: int, height: int, rect_w: int, rect_h: int):
+        key = (width, height, rect_w, rect_h)
+        bufs = self._outputs.get(key)
+        if bufs is None:
+            self._outputs.clear()
+            mf = self.cl.mem_flags
+            bufs = (self.cl.Buffer(self.context, mf.WRITE_ONLY, size=width * height * 16),
+                    self.cl.Buffer(self.context, mf.WRITE_ONLY, size=max(1, rect_w * rect_h) * 16))
+            self._outputs[key] = bufs
+        return bufs
+
+    # ---------------------------------------------------------------- render
+    def render(self, volume: Volume, tf: TransferFunction, camera: Camera, settings: RenderSettings,
+               variant: str = "BVR") -> RenderResult:
+        """Render one image with one variant.
+
+        Returns
+        -------
+        RenderResult
+            Premultiplied RGBA float32 image ``(H, W, 4)`` with row 0 at the top.
+        """
+        cl = self.cl
+        variant = check_variant(variant)
+        t_start = time.perf_counter()
+        table = tf.step_table(volume.value_range, settings.step / tf.unit_step)
+        basis = camera.basis(settings.width, settings.height)
+        dt = settings.step * volume.min_spacing
+        diagonal = float(np.linalg.norm(volume.extent))
+        if diagonal / dt > settings.max_steps:
+            raise SettingsError(f"step {settings.step} voxel needs up to {diagonal / dt:.0f} samples per ray, above "
+                                f"the limit of {settings.max_steps}: use a larger step")
+        vol_buf, storage, scale, offset = self._volume_buffer(volume)
+        lut_buf, table_key = self._table_buffer(table)
+        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key)
+        x0, y0, rw, rh = box_footprint(basis, volume.box_min, volume.box_max)
+        out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
+
+        params = np.zeros((), dtype=PARAMS_DTYPE)
+        params["eye"][:3], params["eye"][3] = basis.eye, float(basis.orthographic)
+        params["forward"][:3], params["right"][:3], params["up"][:3] = basis.forward, basis.right, basis.up
+        params["box_min"][:3], params["box_max"][:3] = volume.box_min, volume.box_max
+        params["spacing"][:3], params["spacing"][3] = volume.spacing, volume.min_spacing
+        params["origin"][:3], params["origin"][3] = volume.origin, dt
+        sh = settings.shading
+        params["shading"] = (sh.ambient, sh.diffuse, sh.specular, sh.shininess)
+        stop = np.inf if settings.ert_threshold >= 1.0 else -np.log1p(-settings.ert_threshold)
+        params["misc"] = (sh.gradient_epsilon ** 2, stop, scale, offset)
+        params["dims"] = (*volume.shape_xyz, settings.max_steps)
+        params["image"] = (settings.width, settings.height, x0, y0)
+        params["rect"] = (rw, rh, settings.brick, 0)
+        params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
+
+        defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
+                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value")}
+        built = self.programs.get(self.context, SOURCES[variant], defines)
+        kernel = built.kernel
+        image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
+        counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
+        try:
+            cl.enqueue_fill_buffer(self.queue, out_buf, np.float32(0), 0, image.nbytes)
+            kernel_s = 0.0
+            if rw and rh:
+                kernel.set_args(vol_buf, lut_buf, params, vis_buf, out_buf, count_buf)
+                event = cl.enqueue_nd_range_kernel(self.queue, kernel, self._global_size(rw, rh), self.local_size)
+                event.wait()
+                kernel_s = (event.profile.end - event.profile.start) * 1e-9
+                cl.enqueue_copy(self.queue, counts, count_buf)
+            cl.enqueue_copy(self.queue, image, out_buf)
+            self.queue.finish()
+        except cl.MemoryError as exc:
+            raise DeviceError(f"out of device memory rendering {settings.width}x{settings.height} ({exc}): lower the "
+                              "image size or pick another device") from None
+        except cl.Error as exc:
+            raise DeviceError(f"the OpenCL device failed while rendering ({exc}); pick another device") from None
+        wall_s = time.perf_counter() - t_start
+        totals = counts.reshape(-1, 4).astype(np.int64).sum(axis=0) if rw and rh else np.zeros(4, np.int64)
+        counters = {"samples_taken": int(totals[0]), "samples_shaded": int(totals[1]),
+                    "bricks_skipped": int(totals[2]), "rays_terminated": int(totals[3]),
+                    "rays_launched": int(rw * rh), "bricks_visible": int(visible.sum()),
+                    "bricks_total": int(visible.size)}
+        return RenderResult(image=image, variant=variant, counters=counters, kernel_s=kernel_s, wall_s=wall_s,
+                            device=self.info["name"], build_options=list(built.options), storage=storage,
+                            rect=(x0, y0, rw, rh))
+
+    def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
+        """The rect rounded up to whole work-groups (OpenCL 1.2 needs uniform groups;
+        the kernel returns early outside the rect)."""
+        if self.local_size is None:
+            return rw, rh
+        lx, ly = self.local_size
+        return -(-rw // lx) * lx, -(-rh // ly) * ly
+
+    def release(self) -> None:
+        """Drop every device buffer now instead of waiting for garbage collection."""
+        self._volume = None
+        self._table.clear()
+        self._visible.clear()
+        self._outputs.clear()

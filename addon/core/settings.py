@@ -1,0 +1,116 @@
+"""Render settings shared by the kernels, the reference renderer and the UI.
+
+All checks live here so a script, an operator and the headless entry point
+refuse the same bad values with the same message.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+from .errors import SettingsError
+
+#: The thesis's variants, plus FAST (ERT + ESS + RBDV), in table order.
+VARIANTS: tuple[str, ...] = ("BVR", "ERT", "ESS", "TVS", "RBDV", "FAST")
+
+#: Largest number of samples one ray may take; beyond it the step is too small
+#: for the volume and the render is refused before it starts.
+MAX_STEPS_LIMIT = 1 << 20
+
+#: Largest image edge in pixels.
+MAX_IMAGE_EDGE = 16384
+
+
+@dataclass(frozen=True)
+class ShadingSettings:
+    """Blinn-Phong headlight constants (see ``docs/model.md``)."""
+
+    ambient: float = 0.3
+    diffuse: float = 0.7
+    specular: float = 0.2
+    shininess: float = 32.0
+    gradient_epsilon: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("ambient", "diffuse", "specular", "shininess", "gradient_epsilon"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise SettingsError(f"shading {name} must be a non-negative number; got {value!r}")
+        if self.gradient_epsilon == 0:
+            raise SettingsError("shading gradient_epsilon must be positive")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """What a render needs besides the volume, transfer function and camera.
+
+    Parameters
+    ----------
+    width, height : int
+        Image size in pixels.
+    step : float
+        Sampling step in voxels of the smallest spacing.
+    ert_threshold : float
+        Accumulated opacity at which ERT and FAST stop a ray (0..1; 1 never stops).
+    brick : int
+        Edge of the ESS bricks in voxels.
+    tvs_test : {"opacity", "value"}
+        What TVS and RBDV test: the classified opacity, or the thesis's raw ``sample > 0``.
+    shading : ShadingSettings
+        Lighting constants.
+    max_steps : int
+        Upper bound of samples per ray.
+    """
+
+    width: int = 256
+    height: int = 256
+    step: float = 0.5
+    ert_threshold: float = 0.98
+    brick: int = 8
+    tvs_test: str = "opacity"
+    shading: ShadingSettings = ShadingSettings()
+    max_steps: int = MAX_STEPS_LIMIT
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not (1 <= value <= MAX_IMAGE_EDGE):
+                raise SettingsError(f"image {name} must be an integer from 1 to {MAX_IMAGE_EDGE}; got {value!r}")
+        if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and self.step > 0):
+            raise SettingsError(f"step must be a positive number of voxels; got {self.step!r}")
+        if not (isinstance(self.ert_threshold, (int, float)) and 0.0 <= self.ert_threshold <= 1.0):
+            raise SettingsError(f"ERT threshold must lie in 0..1; got {self.ert_threshold!r}")
+        if not isinstance(self.brick, int) or isinstance(self.brick, bool) or self.brick < 1:
+            raise SettingsError(f"brick size must be a positive integer; got {self.brick!r}")
+        if self.tvs_test not in ("opacity", "value"):
+            raise SettingsError(f"tvs_test must be 'opacity' or 'value'; got {self.tvs_test!r}")
+        if not isinstance(self.max_steps, int) or not (1 <= self.max_steps <= MAX_STEPS_LIMIT):
+            raise SettingsError(f"max_steps must be an integer from 1 to {MAX_STEPS_LIMIT}; got {self.max_steps!r}")
+
+    def with_(self, **changes) -> RenderSettings:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return asdict(self)
+
+
+def check_variant(name: str) -> str:
+    """Upper-case variant name, or :class:`SettingsError` listing the choices."""
+    upper = str(name).upper()
+    if upper not in VARIANTS:
+        raise SettingsError(f"unknown variant {name!r}; choose from {', '.join(VARIANTS)} or 'all'")
+    return upper
+
+
+def parse_variants(spec: str | list[str] | tuple[str, ...]) -> list[str]:
+    """Variants from ``'all'``, ``'BVR,ERT'`` or a list, de-duplicated in table order."""
+    items = spec.replace(",", " ").split() if isinstance(spec, str) else list(spec)
+    if not items:
+        raise SettingsError("no variant given; choose from " + ", ".join(VARIANTS) + " or 'all'")
+    if any(str(i).lower() == "all" for i in items):
+        return list(VARIANTS)
+    chosen = {check_variant(i) for i in items}
+    return [v for v in VARIANTS if v in chosen]
