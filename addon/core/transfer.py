@@ -222,3 +222,18 @@ def resolve(spec: str | dict | TransferFunction) -> TransferFunction:
     if str(spec).endswith(".json") or Path(str(spec)).is_file():
         return TransferFunction.from_json_file(spec)
     raise TransferFunctionError(f"unknown transfer function {spec!r}: give a preset ({', '.join(sorted(PRESETS))}) or a .json file")
+
+
+def preset_for(volume) -> TransferFunction:
+    """A sensible preset for a volume: CT in Hounsfield units gets a CT window.
+
+    Hounsfield data shows as a minimum near or below -1000 (air); other
+    volumes get the industrial-CT ramp on the normalised axis, fog volumes
+    (float data starting at 0 with mostly empty space) the smoke preset.
+    """
+    lo, hi = volume.value_range
+    if lo <= -500 and hi >= 300:
+        return preset("ct-soft-tissue")
+    if volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb":
+        return preset("smoke")
+    return preset("industrial-ct")

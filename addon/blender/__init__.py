@@ -1,0 +1,35 @@
+"""The Blender layer: properties, operators, panels, preferences and the import menu.
+
+``register`` adds classes in dependency order and ``unregister`` removes them
+in reverse, so disabling and enabling again leaves no stale classes.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from . import panels, preferences, properties
+from .ops import CLASSES as OPERATOR_CLASSES
+from .ops.import_volume import VOLRAY_FH_import_volume, menu_import
+
+CLASSES = (*preferences.CLASSES, *properties.CLASSES, *OPERATOR_CLASSES, VOLRAY_FH_import_volume,
+           *panels.CLASSES)
+
+
+def register() -> None:
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    properties.register_properties()
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+
+def unregister() -> None:
+    from ..core.opencl.pool import release_all
+    from .volume_objects import forget_voxels
+
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    properties.unregister_properties()
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
+    forget_voxels()
+    release_all()

@@ -1,0 +1,60 @@
+"""What every Volray operator shares: turning core errors into one report, and gathering settings."""
+
+from __future__ import annotations
+
+import logging
+
+from ...core.errors import DeviceError, VolrayError
+
+log = logging.getLogger(__name__)
+
+
+def report_error(operator, exc: Exception) -> set[str]:
+    """Report a domain error as one ERROR line and cancel; log anything unexpected in full."""
+    if isinstance(exc, VolrayError):
+        message = str(exc)
+    elif isinstance(exc, MemoryError):
+        message = "out of memory: lower the image size or downsample the volume"
+    else:
+        log.exception("unexpected error in %s", operator.bl_idname)
+        message = f"unexpected {type(exc).__name__}: {exc} (see the system console)"
+    if isinstance(exc, DeviceError) and "driver" not in message and "device" not in message:
+        message += " (install an OpenCL driver or pick another device)"
+    operator.report({"ERROR"}, message.splitlines()[0] if isinstance(exc, VolrayError) else message)
+    if "\n" in message:
+        log.error("%s", message)
+    return {"CANCELLED"}
+
+
+def render_settings(props):
+    """The core's RenderSettings from the scene's Volray settings."""
+    from ...core.settings import RenderSettings
+
+    return RenderSettings(width=props.width, height=props.height, step=props.step,
+                          ert_threshold=props.ert_threshold, brick=props.brick)
+
+
+def device_spec(context, props) -> str | None:
+    """The scene's device, else the preferences' default, else automatic."""
+    from ..preferences import preferences
+
+    if props.device:
+        return props.device
+    prefs = preferences(context)
+    return (prefs.device or None) if prefs is not None else None
+
+
+def camera_for(context, props, obj, width: int, height: int):
+    """The core camera the settings ask for, in the object's local frame."""
+    from ...core.camera import Camera
+    from ..camera_bridge import from_blender_camera, from_view
+    from ..volume_objects import voxels_of
+
+    if props.camera_source == "SCENE":
+        return from_blender_camera(context.scene.camera, obj, width, height)
+    if props.camera_source == "VIEW":
+        region = getattr(context, "region_data", None)
+        if region is None:
+            raise VolrayError("no 3D Viewport here: run from the viewport or choose Scene Camera or Orbit")
+        return from_view(region, obj, width, height)
+    return Camera.orbit_volume(voxels_of(obj), props.azimuth, props.elevation)

@@ -1,0 +1,35 @@
+"""volray.evic: the EVIC complexity of the active volume object."""
+
+from __future__ import annotations
+
+import bpy
+
+from .common import report_error
+
+
+class VOLRAY_OT_evic(bpy.types.Operator):
+    """Compute EVIC, the thesis's volume image complexity, for the active volume"""
+
+    bl_idname = "volray.evic"
+    bl_label = "EVIC"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        from ..volume_objects import is_volray_volume
+
+        return is_volray_volume(context.active_object)
+
+    def execute(self, context):
+        from ...core.evic import evic
+        from ..volume_objects import voxels_of
+
+        try:
+            result = evic(voxels_of(context.active_object))
+        except Exception as exc:  # noqa: BLE001
+            return report_error(self, exc)
+        props = context.scene.volray
+        props.evic = float(result.value)
+        props.evic_volume = context.active_object.name
+        self.report({"INFO"}, f"EVIC of {context.active_object.name}: {result.value:.3f}")
+        return {"FINISHED"}

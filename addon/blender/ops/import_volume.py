@@ -1,0 +1,80 @@
+"""volray.import_volume: any supported volume file becomes a Blender volume object."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from .common import report_error
+
+#: What the file browser and drag and drop accept.
+EXTENSIONS = ".vdb;.nii;.nii.gz;.nrrd;.nhdr;.npy;.npz;.tif;.tiff;.dcm"
+
+
+class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
+    """Import a volume (VDB, NIfTI, NRRD, DICOM folder, TIFF stack, NumPy) as a volume object"""
+
+    bl_idname = "volray.import_volume"
+    bl_label = "Import Volume (Volray)"
+    bl_options = {"REGISTER", "UNDO", "PRESET"}
+
+    filter_glob: StringProperty(default="*" + ";*".join(EXTENSIONS.split(";")), options={"HIDDEN"})
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    grid: StringProperty(name="Grid", default="", description="VDB grid name (empty: 'density', else the first "
+                                                                 "fog volume)")
+    grid_index: IntProperty(name="Grid Index", default=-1, min=-1,
+                            description="Which of several grids with the same name (-1: the first)")
+    levelset: EnumProperty(name="Level Sets", items=[("refuse", "Refuse", "Refuse level-set grids"),
+                                                     ("inside", "Inside = Dense", "Convert: inside is 1")],
+                           default="refuse")
+    scale: FloatProperty(name="Scale", default=0.0, min=0.0, soft_max=10.0,
+                         description="Blender units per data unit (0: automatic, 0.01 for data larger than 20 "
+                                     "units such as CT in millimetres, else 1)")
+
+    def execute(self, context):
+        from ...core.importing import prepare_import
+        from ..volume_objects import cache_dir, create_volume_object
+
+        path = self.filepath
+        if not path and self.directory:
+            path = self.directory  # a DICOM folder
+        options = {}
+        if self.grid:
+            options["grid"] = self.grid
+        if self.grid_index >= 0:
+            options["index"] = self.grid_index
+        if self.levelset != "refuse":
+            options["levelset"] = self.levelset
+        try:
+            plan = prepare_import(bpy.path.abspath(path), cache_dir(context), **options)
+            scale = self.scale or (0.01 if max(plan.volume.extent) > 20.0 else 1.0)
+            obj = create_volume_object(context, plan, scale)
+        except Exception as exc:  # noqa: BLE001 - every failure becomes one report, nothing left behind
+            return report_error(self, exc)
+        for selected in context.selected_objects:
+            selected.select_set(False)
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
+        vol = plan.volume
+        nan = f", {vol.nonfinite_count} NaN/Inf voxels made transparent" if vol.nonfinite_count else ""
+        self.report({"INFO"}, f"Imported {vol.name}: {'x'.join(map(str, vol.data.shape))} (z, y, x) "
+                              f"{vol.data.dtype}{nan}")
+        return {"FINISHED"}
+
+
+def menu_import(self, context):
+    self.layout.operator(VOLRAY_OT_import_volume.bl_idname, text="Volume (Volray)")
+
+
+class VOLRAY_FH_import_volume(bpy.types.FileHandler):
+    """Drag and drop of volume files onto the 3D Viewport."""
+
+    bl_idname = "VOLRAY_FH_import_volume"
+    bl_label = "Volray volume"
+    bl_import_operator = "volray.import_volume"
+    bl_file_extensions = EXTENSIONS
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"

@@ -1,0 +1,105 @@
+"""Scene properties: the render settings the panel edits and the results table it shows.
+
+Both live on the scene, so they are saved in the .blend file and a reopened
+file shows its table again.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+from ..core.settings import VARIANTS
+from ..core.transfer import PRESETS
+
+PRESET_ITEMS = [("auto", "Auto", "Pick a preset from the volume's values (CT window for Hounsfield units)")] + [
+    (name, name.replace("-", " ").title(), spec["description"]) for name, spec in PRESETS.items()]
+
+CAMERA_ITEMS = [
+    ("SCENE", "Scene Camera", "Render from the scene's active camera"),
+    ("VIEW", "Current View", "Render from the 3D Viewport's current view"),
+    ("ORBIT", "Orbit", "Render from an orbit around the volume (azimuth, elevation)"),
+]
+
+
+class VolraySettings(bpy.types.PropertyGroup):
+    """What the Volray panel renders and how."""
+
+    transfer: EnumProperty(name="Transfer Function", items=PRESET_ITEMS, default="auto",
+                           description="Transfer-function preset mapping values to colour and opacity")
+    width: IntProperty(name="Width", default=256, min=1, max=4096, description="Image width in pixels")
+    height: IntProperty(name="Height", default=256, min=1, max=4096, description="Image height in pixels")
+    step: FloatProperty(name="Step", default=0.5, min=1 / 64, max=8.0, precision=3,
+                        description="Sampling step in voxels of the smallest spacing")
+    ert_threshold: FloatProperty(name="ERT Threshold", default=0.98, min=0.0, max=1.0, precision=3,
+                                 description="Accumulated opacity at which ERT and FAST stop a ray")
+    brick: IntProperty(name="Brick", default=8, min=1, max=256, description="ESS brick edge in voxels")
+    camera_source: EnumProperty(name="Camera", items=CAMERA_ITEMS, default="ORBIT",
+                                description="Where the view comes from")
+    azimuth: FloatProperty(name="Azimuth", default=30.0, description="Orbit azimuth in degrees")
+    elevation: FloatProperty(name="Elevation", default=20.0, min=-89.0, max=89.0,
+                             description="Orbit elevation in degrees")
+    device: StringProperty(name="Device", default="",
+                           description="OpenCL device: empty for automatic (GPU if any), 'cpu', 'gpu', 'P:D' "
+                                       "or part of the device name")
+    sequential: BoolProperty(name="Sequential Baseline", default=True,
+                             description="Benchmark also times the one-core baseline for the speedup")
+    reference: BoolProperty(name="Float64 Reference", default=False,
+                            description="Benchmark also renders the float64 reference and reports the error")
+    repeats: IntProperty(name="Repeats", default=3, min=1, max=50, description="Timed runs per measurement")
+    evic: FloatProperty(name="EVIC", default=-1.0, description="EVIC of the active volume (-1: not computed)")
+    evic_volume: StringProperty(name="EVIC Volume", default="")
+
+
+for _variant in VARIANTS:  # one checkbox per variant; BVR and FAST on by default
+    VolraySettings.__annotations__[f"use_{_variant.lower()}"] = BoolProperty(
+        name=_variant, default=_variant in ("BVR", "FAST"), description=f"Run the {_variant} variant")
+
+
+def chosen_variants(settings: VolraySettings) -> list[str]:
+    """The variants whose checkboxes are on, in table order."""
+    return [v for v in VARIANTS if getattr(settings, f"use_{v.lower()}")]
+
+
+class VolrayRun(bpy.types.PropertyGroup):
+    """One row of the results table."""
+
+    volume: StringProperty(name="Volume")
+    variant: StringProperty(name="Variant")
+    sequential_s: FloatProperty(name="Sequential (s)", default=-1.0)
+    parallel_s: FloatProperty(name="Parallel (s)", default=-1.0)
+    speedup: FloatProperty(name="Speedup", default=-1.0)
+    rmse: FloatProperty(name="RMSE", default=-1.0)
+    max_abs_error: FloatProperty(name="Max Error", default=-1.0)
+    psnr_db: FloatProperty(name="PSNR (dB)", default=-1.0)
+    samples_taken: FloatProperty(name="Samples Taken", default=0.0)  # may exceed 2^31
+    samples_shaded: FloatProperty(name="Samples Shaded", default=0.0)
+    bricks_skipped: FloatProperty(name="Bricks Skipped", default=0.0)
+    rays_terminated: FloatProperty(name="Rays Terminated", default=0.0)
+    image: StringProperty(name="Image", description="Name of the image datablock")
+
+
+class VolrayResults(bpy.types.PropertyGroup):
+    """The latest results: rows, devices and settings, as the table shows them."""
+
+    runs: CollectionProperty(type=VolrayRun)
+    active: IntProperty(name="Active Row", default=0)
+    parallel_device: StringProperty(name="Parallel Device")
+    sequential_device: StringProperty(name="Sequential Device")
+    settings_text: StringProperty(name="Settings")
+    complete: BoolProperty(name="Complete", default=True)
+    json: StringProperty(name="JSON", description="The full results object, as the render script writes it")
+
+
+CLASSES = (VolraySettings, VolrayRun, VolrayResults)
+
+
+def register_properties() -> None:
+    bpy.types.Scene.volray = PointerProperty(type=VolraySettings)
+    bpy.types.Scene.volray_results = PointerProperty(type=VolrayResults)
+
+
+def unregister_properties() -> None:
+    del bpy.types.Scene.volray_results
+    del bpy.types.Scene.volray

@@ -1,0 +1,50 @@
+"""Core results into the scene: table rows, device names, and one image per run."""
+
+from __future__ import annotations
+
+import json
+
+from ..core.benchmark import to_json
+from .image_blocks import result_image_name, show_in_image_editor, store_image
+
+
+def _num(value) -> float:
+    return -1.0 if value is None else float(value)
+
+
+def store_results(context, results: dict, *, show: bool = True) -> list:
+    """Fill ``scene.volray_results`` from a ``benchmark()`` result and make the images.
+
+    Rows for the same (volume, variant) replace the old ones; other rows stay,
+    so rendering one variant does not wipe a benchmark table.
+    """
+    table = context.scene.volray_results
+    images = []
+    for row in results["runs"]:
+        for i in reversed(range(len(table.runs))):
+            if table.runs[i].volume == row["volume"] and table.runs[i].variant == row["variant"]:
+                table.runs.remove(i)
+        item = table.runs.add()
+        item.volume, item.variant = row["volume"], row["variant"]
+        item.sequential_s, item.parallel_s = _num(row["sequential_s"]), _num(row["parallel_s"])
+        item.speedup = _num(row["speedup"])
+        item.rmse, item.max_abs_error, item.psnr_db = (_num(row["rmse"]), _num(row["max_abs_error"]),
+                                                        _num(row["psnr_db"]))
+        for key in ("samples_taken", "samples_shaded", "bricks_skipped", "rays_terminated"):
+            setattr(item, key, float(row[key]))
+        if "_image" in row:
+            img = store_image(result_image_name(row["volume"], row["variant"]), row["_image"])
+            item.image = img.name
+            images.append(img)
+    devices = results["devices"]
+    table.parallel_device = devices["parallel"]["name"]
+    seq = devices.get("sequential")
+    table.sequential_device = (seq.get("name", "not available") if seq and seq.get("available", True) else
+                               "not measured")
+    s = results["settings"]
+    table.settings_text = f"{s['width']}x{s['height']}, step {s['step']} voxel, ERT {s['ert_threshold']}"
+    table.complete = bool(results["complete"])
+    table.json = json.dumps(to_json(results))
+    if show and images:
+        show_in_image_editor(context, images[-1])
+    return images

@@ -1,0 +1,137 @@
+"""The Blender layer, headless: every operator on a small volume, errors that change nothing, panels."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture
+def npy_volume(tmp_path):
+    """A small shell saved as .npy: the quickest file every reader path accepts."""
+    n = 24
+    z, y, x = np.mgrid[:n, :n, :n]
+    r = np.sqrt((x - n / 2) ** 2 + (y - n / 2) ** 2 + (z - n / 2) ** 2)
+    data = (np.clip(1 - np.abs(r - 8) / 2, 0, 1) * 200).astype(np.uint8)
+    path = tmp_path / "shell.npy"
+    np.save(path, data)
+    return path
+
+
+def scene_state(bpy):
+    """What a failed operator must leave unchanged."""
+    return (len(bpy.data.objects), len(bpy.data.volumes), len(bpy.data.images),
+            len(bpy.context.scene.volray_results.runs))
+
+
+def import_volume(bpy, path, **kwargs):
+    assert bpy.ops.volray.import_volume(filepath=str(path), **kwargs) == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def test_import_render_evic_export(clean_scene, npy_volume, tmp_path):
+    import bpy
+
+    obj = import_volume(bpy, npy_volume)
+    assert obj.type == "VOLUME" and obj["volray_vdb"].endswith(".vdb")
+    props = clean_scene.volray
+    props.width, props.height = 32, 24
+    assert bpy.ops.volray.evic() == {"FINISHED"}
+    assert props.evic > 0 and props.evic_volume == obj.name
+
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    runs = clean_scene.volray_results.runs
+    assert {r.variant for r in runs} == {"BVR", "FAST"}
+    img = bpy.data.images[runs[0].image]
+    assert tuple(img.size) == (32, 24) and img.is_float
+    pixels = np.empty(32 * 24 * 4, np.float32)
+    img.pixels.foreach_get(pixels)
+    assert np.isfinite(pixels).all() and pixels[3::4].max() > 0.05
+
+    count = len(bpy.data.images)
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    assert len(bpy.data.images) == count, "re-rendering must reuse the image datablocks"
+
+    out = tmp_path / "table.md"
+    assert bpy.ops.volray.export_table(filepath=str(out), format="MARKDOWN") == {"FINISHED"}
+    assert "| BVR |" in out.read_text() and "Volray results" in bpy.data.texts
+    assert bpy.ops.volray.show_image(index=0) == {"FINISHED"}
+
+
+def test_benchmark_and_preview(clean_scene, npy_volume):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    props = clean_scene.volray
+    props.width = props.height = 24
+    props.use_tvs = props.use_rbdv = True
+    props.repeats = 1
+    assert bpy.ops.volray.benchmark() == {"FINISHED"}
+    table = clean_scene.volray_results
+    rows = {r.variant: r for r in table.runs}
+    assert set(rows) == {"BVR", "TVS", "RBDV", "FAST"}
+    assert all(r.parallel_s > 0 and r.sequential_s > 0 and r.speedup > 0 for r in rows.values())
+    assert rows["TVS"].samples_shaded < rows["TVS"].samples_taken
+    results = json.loads(table.json)
+    assert results["devices"]["sequential"]["available"] and results["complete"]
+    assert bpy.ops.volray.preview(size=32) == {"FINISHED"}
+
+
+def test_bad_file_reports_and_changes_nothing(clean_scene, tmp_path):
+    import bpy
+
+    bad = tmp_path / "broken.npy"
+    bad.write_bytes(b"\x93NUMPY not really")
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=r"(?i)\.npy"):
+        bpy.ops.volray.import_volume(filepath=str(bad))
+    assert scene_state(bpy) == before
+
+
+def test_missing_grid_reports_and_changes_nothing(clean_scene, npy_volume, tmp_path):
+    import bpy
+
+    obj = import_volume(bpy, npy_volume)
+    vdb = obj["volray_vdb"]
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match="(?i)grid"):
+        bpy.ops.volray.import_volume(filepath=vdb, grid="no_such_grid")
+    assert scene_state(bpy) == before
+
+
+def test_missing_device_reports_and_changes_nothing(clean_scene, npy_volume):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    clean_scene.volray.device = "no-such-device-anywhere"
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match="no OpenCL device matches"):
+        bpy.ops.volray.render()
+    assert scene_state(bpy) == before
+
+
+def test_results_survive_save_and_reopen(clean_scene, npy_volume, tmp_path):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    clean_scene.volray.width = clean_scene.volray.height = 16
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert len(bpy.context.scene.volray_results.runs) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    table = bpy.context.scene.volray_results
+    assert [r.variant for r in table.runs] == ["BVR", "FAST"]
+    assert all(r.image in bpy.data.images for r in table.runs)
+    assert json.loads(table.json)["runs"][0]["variant"] == "BVR"
+
+
+def test_device_info_reports_the_pocl_device(blender):
+    import bpy
+
+    assert bpy.ops.volray.device_info() == {"FINISHED"}
