@@ -1,0 +1,264 @@
+"""EVIC, the thesis's estimate of volume image complexity (its Figure 3), in numpy.
+
+The literal algorithm::
+
+    threshold = mean(intensity)                       # over the entire volume
+    for i in 1 .. N-1:                                # C storage order, x fastest
+        if intensity[i] - intensity[i-1] > threshold: region_change += 1
+    EVIC = region_change / slice_number               # slice_number = z extent
+
+The thesis leaves open what the intensities are, whether the difference is signed, whether the
+last voxel of a row pairs with the first of the next, and whether EVIC runs over voxels or over
+ray samples.  Each reading is an option here; the defaults are the literal ones except for the
+intensities, which default to the normalised ``0..1`` values the renderer classifies, because the
+literal algorithm is not invariant to an offset (see ``docs/evic.md``).
+
+Counting is exact on integer data: the comparison ``diff > mean`` is done in integer arithmetic
+(``diff > floor(sum / count)`` is the same test for an integer ``diff``), and the three intensity
+choices differ only by an offset and a positive scale, so every count is computed in offset units
+and never rounded.  Float data is summed in float64 (pairwise), never float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .errors import SettingsError, VolumeError
+from .volume import Volume
+
+#: Intensity choices: data units, shifted so the minimum is 0, or normalised with the value range.
+INTENSITIES = ("normalized", "raw", "shifted")
+
+#: Voxels per chunk along z: bounds the extra memory to a few int64/float64 copies of this many
+#: voxels (about 100 MB), so 512^3 volumes run in well under 2 GB.
+CHUNK_VOXELS = 1 << 22
+
+
+@dataclass
+class EvicResult:
+    """One EVIC measurement and how it was made.
+
+    Attributes
+    ----------
+    value : float
+        ``region_changes / slices``.
+    threshold : float
+        Mean intensity, in the units chosen by ``options["intensities"]``.
+    region_changes : int
+        Pairs whose (signed or absolute) difference exceeds the threshold.
+    slices : int
+        The divisor: the volume's z extent (``shape[0]``).
+    pairs : int
+        Pairs compared (consecutive finite intensities).
+    nan_excluded : int
+        Non-finite voxels (or samples) left out of the mean and of every pair.
+    pairs_excluded : int
+        Pairs skipped because they touch a non-finite value.
+    options : dict
+        ``intensities``, ``absolute``, ``wrap_rows`` and ``order`` as used.
+    """
+
+    value: float
+    threshold: float
+    region_changes: int
+    slices: int
+    pairs: int
+    nan_excluded: int
+    pairs_excluded: int = 0
+    options: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (a NaN threshold, from an all-NaN input, becomes ``None``)."""
+        out = asdict(self)
+        if not np.isfinite(out["threshold"]):
+            out["threshold"] = None
+        return out
+
+
+def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = False, wrap_rows: bool = True,
+         order: str = "voxel", samples: np.ndarray | None = None, slices: int | None = None) -> EvicResult:
+    """Estimate the volume image complexity.
+
+    Parameters
+    ----------
+    volume_or_array : Volume or numpy.ndarray or None
+        The volume (an array is wrapped in a :class:`Volume` with its finite range).  In sample
+        order it supplies the value range and the slice count, and may be ``None`` when
+        ``intensities="normalized"`` and ``slices`` is given.
+    intensities : {"normalized", "raw", "shifted"}
+        ``"normalized"``: ``(v - lo) / (hi - lo)`` clipped, with the volume's value range (the
+        values the transfer function sees).  ``"raw"``: data units as stored.  ``"shifted"``: data
+        units minus the finite minimum, so the smallest value is 0.
+    absolute : bool
+        Compare ``|diff|`` instead of the literal signed difference (which counts rising edges only).
+    wrap_rows : bool
+        ``True`` (literal): every consecutive pair in storage order, including the last voxel of a
+        row with the first of the next (and across slices).  ``False``: pairs within one x-row only.
+    order : {"voxel", "samples"}
+        ``"voxel"``: Figure 3 over the voxels.  ``"samples"``: over ray samples, given by ``samples``.
+    samples : numpy.ndarray, optional
+        Sample order only: ``(rays, n)`` normalised values along each ray, front to back, as the
+        renderer reads them; pad shorter rays with NaN.  Pairs lie within one ray.
+    slices : int, optional
+        Override the divisor (default: the volume's z extent).
+
+    Returns
+    -------
+    EvicResult
+    """
+    if intensities not in INTENSITIES:
+        raise SettingsError(f"EVIC intensities must be one of {', '.join(INTENSITIES)}; got {intensities!r}")
+    if order not in ("voxel", "samples"):
+        raise SettingsError(f"EVIC order must be 'voxel' or 'samples'; got {order!r}")
+    if slices is not None and (not isinstance(slices, int) or slices < 1):
+        raise SettingsError(f"EVIC slices must be a positive integer; got {slices!r}")
+    options = {"intensities": intensities, "absolute": bool(absolute), "wrap_rows": bool(wrap_rows), "order": order}
+    volume = None
+    if volume_or_array is not None:
+        volume = volume_or_array if isinstance(volume_or_array, Volume) else Volume(volume_or_array, name="array")
+    if order == "samples":
+        return _evic_samples(volume, samples, intensities, absolute, slices, options)
+    if volume is None:
+        raise VolumeError("EVIC in voxel order needs a volume")
+    if samples is not None:
+        raise SettingsError("EVIC samples are only used with order='samples'")
+    data = volume.data
+    data_lo, data_hi = _finite_range(data)
+    offset, scale, clip = _units(volume, intensities, data_lo, data_hi)
+    nx = data.shape[2]
+    # int64 holds every value and every difference when |v| < 2^62 (uint64 beyond that would wrap).
+    integer = (np.issubdtype(data.dtype, np.integer) and max(abs(data_lo), abs(data_hi)) < 2.0**62
+               and _integral(offset, *(clip or ())))
+    chunk = max(1, CHUNK_VOXELS // (data.shape[1] * nx))
+    # A chunk's int64 sum overflows only for huge values; then it is split into exact 31-bit halves.
+    split_sum = integer and max(abs(data_lo), abs(data_hi)) * chunk * data.shape[1] * nx >= 2.0**62
+
+    def block(z0: int) -> np.ndarray:
+        """Intensities of slices ``z0 .. z0 + chunk`` in offset units (int64 exact, or float64 with NaN)."""
+        part = data[z0:z0 + chunk]
+        if integer:
+            vals = part.astype(np.int64)
+            if clip is not None:
+                np.clip(vals, int(clip[0]), int(clip[1]), out=vals)
+            return vals - int(offset)
+        vals = part.astype(np.float64)
+        vals[~np.isfinite(vals)] = np.nan
+        if clip is not None:
+            np.clip(vals, clip[0], clip[1], out=vals)  # NaN stays NaN
+        return vals - offset
+
+    # Pass 1: the mean, summed exactly (Python int) or in float64 per chunk.
+    total, count = 0, 0
+    for z0 in range(0, data.shape[0], chunk):
+        vals = block(z0)
+        if split_sum:
+            total += (int((vals >> 31).sum()) << 31) + int((vals & 0x7FFFFFFF).sum())
+            count += vals.size
+        elif integer:
+            total += int(vals.sum(dtype=np.int64))
+            count += vals.size
+        else:
+            finite = ~np.isnan(vals)
+            total += float(vals.sum(where=finite))
+            count += int(np.count_nonzero(finite))
+    nan_excluded = data.size - count
+    slices = slices or data.shape[0]
+    if count == 0:
+        return EvicResult(0.0, float("nan"), 0, slices, 0, nan_excluded, 0, options)
+    # For integer diffs, diff > total / count  <=>  diff > floor(total / count): exact, no rounding.
+    cut = total // count if integer else total / count
+
+    # Pass 2: count the pairs, carrying the last voxel of each chunk into the next when rows wrap.
+    changes, pairs, skipped = 0, 0, 0
+    previous = None
+    for z0 in range(0, data.shape[0], chunk):
+        vals = block(z0)
+        if wrap_rows:
+            flat = vals.reshape(-1)
+            diff = np.diff(flat) if previous is None else np.diff(np.concatenate(([previous], flat)))
+            previous = flat[-1]
+        else:
+            diff = np.diff(vals.reshape(-1, nx), axis=1)
+        c, p, s = _count(diff, cut, absolute, integer)
+        changes, pairs, skipped = changes + c, pairs + p, skipped + s
+    threshold = (total / count) * scale  # exact ratio of Python ints, rounded once
+    return EvicResult(changes / slices, threshold, changes, slices, pairs, nan_excluded, skipped, options)
+
+
+def _units(volume: Volume, intensities: str, data_lo: float, data_hi: float
+           ) -> tuple[float, float, tuple[float, float] | None]:
+    """``(offset, scale, clip)`` such that intensity = ``scale * (clip(v) - offset)``.
+
+    Counts only depend on ``clip(v) - offset`` (a positive scale does not change ``diff > mean``),
+    so every mode counts in offset units.  ``clip`` is ``None`` when nothing would be clipped.
+    """
+    if intensities == "normalized":
+        lo, hi = volume.value_range
+        if hi <= lo:
+            return lo, 0.0, (lo, lo)  # a constant volume maps to 0 everywhere
+        window = (lo, hi) if lo > data_lo or hi < data_hi else None
+        return lo, 1.0 / (hi - lo), window
+    if intensities == "shifted":
+        return data_lo, 1.0, None
+    return 0.0, 1.0, None  # raw: the threshold is the mean in data units, offset included
+
+
+def _finite_range(data: np.ndarray) -> tuple[float, float]:
+    """Finite minimum and maximum (``(0, 0)`` when there is none), by z chunks for float data."""
+    if np.issubdtype(data.dtype, np.integer):
+        return float(data.min()), float(data.max())
+    lo, hi = np.inf, -np.inf
+    step = max(1, CHUNK_VOXELS // (data.shape[1] * data.shape[2]))
+    for z0 in range(0, data.shape[0], step):
+        part = data[z0:z0 + step]
+        part = part[np.isfinite(part)]
+        if part.size:
+            lo, hi = min(lo, float(part.min())), max(hi, float(part.max()))
+    return (lo, hi) if lo <= hi else (0.0, 0.0)
+
+
+def _integral(*values: float) -> bool:
+    """Whether every value is an integer small enough for int64 arithmetic."""
+    return all(float(v).is_integer() and abs(v) < 2.0**62 for v in values)
+
+
+def _count(diff: np.ndarray, cut, absolute: bool, integer: bool) -> tuple[int, int, int]:
+    """Region changes, pairs compared and pairs skipped (touching NaN) among ``diff``."""
+    if absolute:
+        diff = np.abs(diff)
+    if integer:
+        return int(np.count_nonzero(diff > cut)), diff.size, 0
+    skipped = int(np.count_nonzero(np.isnan(diff)))
+    return int(np.count_nonzero(diff > cut)), diff.size - skipped, skipped  # NaN > cut is False
+
+
+def _evic_samples(volume: Volume | None, samples, intensities: str, absolute: bool, slices: int | None,
+                  options: dict) -> EvicResult:
+    """EVIC over ray samples: pairs are consecutive samples of one ray; NaN marks no sample."""
+    if samples is None:
+        raise SettingsError("EVIC order='samples' needs the samples array (rays, n)")
+    vals = np.asarray(samples, dtype=np.float64)
+    if vals.ndim != 2:
+        raise VolumeError(f"EVIC samples must have shape (rays, n); got {vals.shape}")
+    if slices is None:
+        if volume is None:
+            raise SettingsError("EVIC in sample order needs the volume or an explicit slices count")
+        slices = volume.data.shape[0]
+    if intensities != "normalized":
+        if volume is None:
+            raise SettingsError(f"EVIC intensities={intensities!r} on samples needs the volume's value range")
+        lo, hi = volume.value_range
+        vals = lo + vals * (hi - lo)  # back to data units
+        if intensities == "shifted":
+            vals = vals - _finite_range(volume.data)[0]
+    vals = np.where(np.isfinite(vals), vals, np.nan)
+    finite = ~np.isnan(vals)
+    count = int(np.count_nonzero(finite))
+    nan_excluded = vals.size - count
+    if count == 0:
+        return EvicResult(0.0, float("nan"), 0, slices, 0, nan_excluded, 0, options)
+    threshold = float(vals.sum(where=finite)) / count
+    changes, pairs, skipped = _count(np.diff(vals, axis=1), threshold, absolute, integer=False)
+    return EvicResult(changes / slices, threshold, changes, slices, pairs, nan_excluded, skipped, options)
