@@ -6,7 +6,7 @@ Run either way:
     python samples/render.py VOLUME [VOLUME...] [options]
 
 A VOLUME is a file or folder any Volray reader accepts, or ``sample:NAME[:N]``
-for a generated sample (engine, plate, abdomen, shell, ...).  The JSON format
+for a generated sample (engine, metal_plate, abdomen, thin_shell, marschner_lobb...).  The JSON format
 is documented in docs/results-format.md.  Bad input ends with one line on
 stderr and exit status 2; nothing is written.
 """

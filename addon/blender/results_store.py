@@ -12,6 +12,19 @@ def _num(value) -> float:
     return -1.0 if value is None else float(value)
 
 
+def merge_results(old: dict | None, new: dict) -> dict:
+    """``new`` with the rows and volumes of ``old`` that it does not replace, as the table shows them."""
+    if not old:
+        return new
+    replaced = {(r["volume"], r["variant"]) for r in new["runs"]}
+    names = {v["name"] for v in new["volumes"]}
+    merged = dict(new)
+    merged["runs"] = [r for r in old.get("runs", []) if (r["volume"], r["variant"]) not in replaced] + new["runs"]
+    merged["volumes"] = [v for v in old.get("volumes", []) if v["name"] not in names] + new["volumes"]
+    merged["complete"] = bool(new["complete"])
+    return merged
+
+
 def store_results(context, results: dict, *, show: bool = True) -> list:
     """Fill ``scene.volray_results`` from a ``benchmark()`` result and make the images.
 
@@ -44,7 +57,7 @@ def store_results(context, results: dict, *, show: bool = True) -> list:
     s = results["settings"]
     table.settings_text = f"{s['width']}x{s['height']}, step {s['step']} voxel, ERT {s['ert_threshold']}"
     table.complete = bool(results["complete"])
-    table.json = json.dumps(to_json(results))
+    table.json = json.dumps(merge_results(json.loads(table.json) if table.json else None, to_json(results)))
     if show and images:
         show_in_image_editor(context, images[-1])
     return images

@@ -107,7 +107,8 @@ def check_variant(name: str) -> str:
 
 def parse_variants(spec: str | list[str] | tuple[str, ...]) -> list[str]:
     """Variants from ``'all'``, ``'BVR,ERT'`` or a list, de-duplicated in table order."""
-    items = spec.replace(",", " ").split() if isinstance(spec, str) else list(spec)
+    parts = [spec] if isinstance(spec, str) else list(spec)
+    items = [item for part in parts for item in str(part).replace(",", " ").split()]
     if not items:
         raise SettingsError("no variant given; choose from " + ", ".join(VARIANTS) + " or 'all'")
     if any(str(i).lower() == "all" for i in items):
