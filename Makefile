@@ -1,0 +1,72 @@
+# Volray: test environments, tests, lint, demo and extension zips.
+#
+#   make setup      .venv     Python 3.11, bpy 5.0.1 (Blender 4.2-5.0 line), numpy 1
+#   make setup-313  .venv313  Python 3.13, bpy 5.3.0 (Blender 5.1+ line),   numpy 2
+#   make test       the suite on .venv, without tests marked perf or heavy
+#   make test-all   make test, then the same suite on .venv313 (what CI runs, via .ci/run)
+#   make extension  download the bundled wheels and build dist/volray-<version>-<platform>.zip
+#   make lint | demo | clean | distclean
+#
+# Each environment is (re)made only when its requirements files change (a stamp file inside it).
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := test
+
+VENV := .venv
+VENV313 := .venv313
+PY := $(VENV)/bin/python
+PY313 := $(VENV313)/bin/python
+PYTEST_MARKERS ?= not perf and not heavy
+PYTEST_ARGS ?=
+PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
+
+REQS_COMMON := requirements-extension.txt requirements-dev.txt
+
+.PHONY: setup setup-313 test test-313 test-all lint demo extension clean distclean
+
+setup: $(VENV)/.volray-setup
+setup-313: $(VENV313)/.volray-setup
+
+# $(call make_venv,DIR,X.Y,REQUIREMENTS): create DIR with Python X.Y unless it already runs that
+# version, then install REQUIREMENTS (pip leaves what is already satisfied alone).
+define make_venv
+	@if ! $(1)/bin/python -c 'import sys; sys.exit(sys.version_info[:2] != ($(subst .,$(comma),$(2)),))' 2>/dev/null; then \
+	    py=$$(tools/find_python.sh $(2)) || exit 1; \
+	    echo "creating $(1) with $$py"; \
+	    rm -rf $(1) && "$$py" -m venv $(1); \
+	fi
+	$(1)/bin/python $(PIP_INSTALL) -r $(3)
+	@touch $(1)/.volray-setup
+endef
+comma := ,
+
+$(VENV)/.volray-setup: requirements.txt $(REQS_COMMON)
+	$(call make_venv,$(VENV),3.11,requirements.txt)
+
+$(VENV313)/.volray-setup: requirements-313.txt $(REQS_COMMON)
+	$(call make_venv,$(VENV313),3.13,requirements-313.txt)
+
+test: setup
+	$(PY) -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
+
+test-313: setup-313
+	$(PY313) -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
+
+test-all: test test-313
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+demo: setup
+	$(PY) samples/demo.py --out out/demo
+
+extension: setup
+	$(PY) tools/build_extension.py
+
+clean:
+	rm -rf dist out .pytest_cache .ruff_cache
+	find . -path ./.venv -prune -o -path ./.venv313 -prune -o -name __pycache__ -type d -prune \
+	    -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV) $(VENV313) wheels
