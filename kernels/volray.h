@@ -51,10 +51,32 @@ typedef struct {
     float trans;     /* transmittance exp(-depth) */
 } Accum;
 
+/* PoCL's CPU kernel library marks its builtins (mix, clamp, floor, fmin...)
+ * noinline, so every call in the sample loop is a real function call and
+ * blocks the work-group vectoriser.  The hot helpers below are written in
+ * plain arithmetic and forced inline; only exp/expm1/pow/rsqrt stay calls. */
+#define VR_INLINE static inline __attribute__((always_inline))
+#define VR_MIN(a, b) ((a) < (b) ? (a) : (b))
+#define VR_MAX(a, b) ((a) > (b) ? (a) : (b))
+#define VR_CLAMP(x, lo, hi) VR_MIN(VR_MAX((x), (lo)), (hi))
+#define VR_LERP(a, b, w) ((a) + ((b) - (a)) * (w))
+
 /* ------------------------------------------------------------ step 1: ray */
 
+/* One axis of the slab test.  A ray parallel to the slab hits it only when
+ * its origin lies inside (faces included); 1/0 would give 0*inf = NaN there. */
+VR_INLINE int slab(float o, float d, float lo, float hi, float *tnear, float *tfar)
+{
+    if (d == 0.0f) return o >= lo && o <= hi;
+    float inv = 1.0f / d;
+    float a = (lo - o) * inv, b = (hi - o) * inv;
+    *tnear = VR_MAX(*tnear, VR_MIN(a, b));
+    *tfar = VR_MIN(*tfar, VR_MAX(a, b));
+    return 1;
+}
+
 /* Ray through the pixel's centre, in world units; returns the sample count. */
-inline int cast_ray(const Params *P, int px, int py, float3 *o, float3 *d, float *t0)
+VR_INLINE int cast_ray(const Params *P, int px, int py, float3 *o, float3 *d, float *t0)
 {
     float u = 2.0f * (px + 0.5f) / P->image.x - 1.0f;
     float v = 1.0f - 2.0f * (py + 0.5f) / P->image.y;
@@ -63,86 +85,96 @@ inline int cast_ray(const Params *P, int px, int py, float3 *o, float3 *d, float
         *o = P->eye.xyz + offset;
         *d = P->forward.xyz;
     } else {
+        float3 dir = P->forward.xyz + offset;
         *o = P->eye.xyz;
-        *d = normalize(P->forward.xyz + offset);
+        *d = dir * rsqrt(dir.x * dir.x + dir.y * dir.y + dir.z * dir.z);
     }
-    /* Slab test; 1/0 = inf gives the right answer for axis-parallel rays
-     * except when the origin lies exactly on a slab plane, where 0*inf = NaN:
-     * fmin/fmax then drop the NaN and the other axes decide. */
-    float3 inv = 1.0f / *d;
-    float3 ta = (P->box_min.xyz - *o) * inv;
-    float3 tb = (P->box_max.xyz - *o) * inv;
-    float3 tlo = fmin(ta, tb), thi = fmax(ta, tb);
-    float tnear = fmax(fmax(tlo.x, tlo.y), fmax(tlo.z, 0.0f));
-    float tfar = fmin(thi.x, fmin(thi.y, thi.z));
+    float tnear = 0.0f, tfar = INFINITY;
+    int hit = slab(o->x, d->x, P->box_min.x, P->box_max.x, &tnear, &tfar)
+            & slab(o->y, d->y, P->box_min.y, P->box_max.y, &tnear, &tfar)
+            & slab(o->z, d->z, P->box_min.z, P->box_max.z, &tnear, &tfar);
     *t0 = tnear;
-    float dt = P->origin.w;
-    if (!(tfar > tnear)) return 0;
-    int n = (int)ceil((tfar - tnear) / dt - 0.5f);
-    return clamp(n, 0, P->dims.w);
+    if (!hit || !(tfar > tnear)) return 0;
+    float steps = (tfar - tnear) / P->origin.w - 0.5f;
+    int n = (int)steps;                       /* ceil for positive values */
+    n += (float)n < steps;
+    return VR_CLAMP(n, 0, P->dims.w);
 }
 
 /* ------------------------------------------------------- step 2: sampling */
 
-inline float voxel(__global const VOXEL_T *vol, const Params *P, int x, int y, int z)
+VR_INLINE float to_unit(VOXEL_T raw, const Params *P)
 {
-    float raw = (float)vol[(z * P->dims.y + y) * P->dims.x + x];
 #if VOXEL_FLOAT
-    return raw;
+    return (float)raw;
 #else
-    return clamp(raw * P->misc.z + P->misc.w, 0.0f, 1.0f);
+    float v = (float)raw * P->misc.z + P->misc.w;
+    return VR_CLAMP(v, 0.0f, 1.0f);
 #endif
 }
 
-/* Clamp-to-edge trilinear read at index coordinates p (voxel centres at integers). */
-inline float sample_volume(__global const VOXEL_T *vol, const Params *P, float3 p)
+/* Clamp-to-edge trilinear read at index coordinates (x, y, z), voxel centres
+ * at integers.  After clamping the coordinates are >= 0, so truncation is floor;
+ * the eight corners share one base index plus per-axis strides (0 at the edge). */
+VR_INLINE float sample_at(__global const VOXEL_T *vol, const Params *P, float x, float y, float z)
 {
-    float3 hi = convert_float3(P->dims.xyz - 1);
-    p = clamp(p, (float3)(0.0f), hi);
-    float3 f = floor(p);
-    float3 w = p - f;
-    int3 i = convert_int3(f);
-    int3 j = min(i + 1, P->dims.xyz - 1);
-    float c00 = mix(voxel(vol, P, i.x, i.y, i.z), voxel(vol, P, j.x, i.y, i.z), w.x);
-    float c10 = mix(voxel(vol, P, i.x, j.y, i.z), voxel(vol, P, j.x, j.y, i.z), w.x);
-    float c01 = mix(voxel(vol, P, i.x, i.y, j.z), voxel(vol, P, j.x, i.y, j.z), w.x);
-    float c11 = mix(voxel(vol, P, i.x, j.y, j.z), voxel(vol, P, j.x, j.y, j.z), w.x);
-    return mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z);
+    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
+    x = VR_CLAMP(x, 0.0f, (float)(nx - 1));
+    y = VR_CLAMP(y, 0.0f, (float)(ny - 1));
+    z = VR_CLAMP(z, 0.0f, (float)(nz - 1));
+    int ix = (int)x, iy = (int)y, iz = (int)z;
+    float wx = x - (float)ix, wy = y - (float)iy, wz = z - (float)iz;
+    int sx = ix + 1 < nx ? 1 : 0;
+    int sy = iy + 1 < ny ? nx : 0;
+    int sz = iz + 1 < nz ? nx * ny : 0;
+    __global const VOXEL_T *c = vol + (iz * ny + iy) * nx + ix;
+    float c00 = VR_LERP(to_unit(c[0], P), to_unit(c[sx], P), wx);
+    float c10 = VR_LERP(to_unit(c[sy], P), to_unit(c[sy + sx], P), wx);
+    float c01 = VR_LERP(to_unit(c[sz], P), to_unit(c[sz + sx], P), wx);
+    float c11 = VR_LERP(to_unit(c[sz + sy], P), to_unit(c[sz + sy + sx], P), wx);
+    return VR_LERP(VR_LERP(c00, c10, wy), VR_LERP(c01, c11, wy), wz);
+}
+
+VR_INLINE float sample_volume(__global const VOXEL_T *vol, const Params *P, float3 p)
+{
+    return sample_at(vol, P, p.x, p.y, p.z);
 }
 
 /* Transfer function: (r, g, b, tau) by linear interpolation; NaN -> nothing. */
-inline float4 classify(__global const float4 *lut, float s)
+VR_INLINE float4 classify(__global const float4 *lut, float s)
 {
-    if (isnan(s)) return (float4)(0.0f);
+    if (s != s) return (float4)(0.0f);       /* NaN: transparent */
     float f = s * (LUT_SIZE - 1);
-    int i = min((int)f, LUT_SIZE - 2);
-    return mix(lut[i], lut[i + 1], f - (float)i);
+    int i = VR_MIN((int)f, LUT_SIZE - 2);
+    float w = f - (float)i;
+    float4 a = lut[i], b = lut[i + 1];
+    return a + (b - a) * w;
 }
 
 /* -------------------------------------------------------- step 3: shading */
 
 /* Shading weight of a sample: its premultiplied lit colour and its opacity. */
-inline float4 shade(__global const VOXEL_T *vol, const Params *P, float3 p, float4 c, float3 light)
+VR_INLINE float4 shade(__global const VOXEL_T *vol, const Params *P, float3 p, float4 c, float3 light)
 {
-    float3 e = P->spacing.xyz;
     float3 g;
-    g.x = sample_volume(vol, P, p + (float3)(1, 0, 0)) - sample_volume(vol, P, p - (float3)(1, 0, 0));
-    g.y = sample_volume(vol, P, p + (float3)(0, 1, 0)) - sample_volume(vol, P, p - (float3)(0, 1, 0));
-    g.z = sample_volume(vol, P, p + (float3)(0, 0, 1)) - sample_volume(vol, P, p - (float3)(0, 0, 1));
-    g *= P->spacing.w / (2.0f * e);           /* world-space gradient per smallest voxel */
-    if (any(isnan(g))) g = (float3)(0.0f);
-    float g2 = dot(g, g);
-    float cosine = g2 > 0.0f ? fabs(dot(g, light)) * rsqrt(g2) : 0.0f;
+    g.x = sample_at(vol, P, p.x + 1.0f, p.y, p.z) - sample_at(vol, P, p.x - 1.0f, p.y, p.z);
+    g.y = sample_at(vol, P, p.x, p.y + 1.0f, p.z) - sample_at(vol, P, p.x, p.y - 1.0f, p.z);
+    g.z = sample_at(vol, P, p.x, p.y, p.z + 1.0f) - sample_at(vol, P, p.x, p.y, p.z - 1.0f);
+    g *= P->spacing.w / (2.0f * P->spacing.xyz);   /* world-space gradient per smallest voxel */
+    float g2 = g.x * g.x + g.y * g.y + g.z * g.z;
+    if (g2 != g2) { g = (float3)(0.0f); g2 = 0.0f; }  /* a NaN neighbour: no normal */
+    float gl = g.x * light.x + g.y * light.y + g.z * light.z;
+    float cosine = g2 > 0.0f ? (gl < 0.0f ? -gl : gl) * rsqrt(g2) : 0.0f;
     float4 k = P->shading;
     float3 lit = c.xyz * (k.x + k.y * cosine) + k.z * pow(cosine, k.w);
     float m = g2 / (g2 + P->misc.x);          /* no normal in flat regions: fade lighting in */
     float alpha = -expm1(-c.w);
-    return (float4)(alpha * mix(c.xyz, lit, m), alpha);
+    return (float4)(alpha * VR_LERP(c.xyz, lit, m), alpha);
 }
 
 /* ----------------------------------------------------- step 4: compositing */
 
-inline Accum accum_init(void)
+VR_INLINE Accum accum_init(void)
 {
     Accum a = {(float3)(0.0f), 0.0f, 1.0f};
     return a;
@@ -151,7 +183,7 @@ inline Accum accum_init(void)
 /* Front to back: add the weight seen through what is in front, then absorb.
  * Optical depth is summed (not 1 - alpha multiplied) so alphas far below
  * float32's epsilon still add up. */
-inline void composite(Accum *a, float4 w, float tau)
+VR_INLINE void composite(Accum *a, float4 w, float tau)
 {
     a->colour += a->trans * w.xyz;
     a->depth += tau;
@@ -168,35 +200,46 @@ inline void composite(Accum *a, float4 w, float tau)
 /* -------------------------------------------------------------- plumbing */
 
 /* Index coordinates along the ray: p(t) = o_idx + t * d_idx. */
-inline void to_index(const Params *P, float3 o, float3 d, float3 *o_idx, float3 *d_idx)
+VR_INLINE void to_index(const Params *P, float3 o, float3 d, float3 *o_idx, float3 *d_idx)
 {
     *o_idx = (o - P->origin.xyz) / P->spacing.xyz;
     *d_idx = d / P->spacing.xyz;
 }
 
-/* Brick holding index point p (bricks cover [bB - 1/2, (b+1)B - 1/2)). */
-inline int brick_at(const Params *P, float3 p, int3 *b)
+/* Brick holding index point p (bricks cover [bB - 1/2, (b+1)B - 1/2)).
+ * Truncation is floor here: a negative quotient above -1 clamps to brick 0 anyway. */
+VR_INLINE int brick_at(const Params *P, float3 p, int3 *b)
 {
-    float size = (float)P->rect.z;
-    int3 q = convert_int3(floor((p + 0.5f) / size));
-    *b = clamp(q, (int3)(0), P->bricks.xyz - 1);
+    float inv = 1.0f / (float)P->rect.z;
+    int bx = (int)((p.x + 0.5f) * inv), by = (int)((p.y + 0.5f) * inv), bz = (int)((p.z + 0.5f) * inv);
+    b->x = VR_CLAMP(bx, 0, P->bricks.x - 1);
+    b->y = VR_CLAMP(by, 0, P->bricks.y - 1);
+    b->z = VR_CLAMP(bz, 0, P->bricks.z - 1);
     return (b->z * P->bricks.y + b->y) * P->bricks.x + b->x;
 }
 
-/* First sample index past brick b, never going backwards. */
-inline int skip_brick(const Params *P, int3 b, float3 o_idx, float3 d_idx, float t0, int i)
+/* Exit distance of one axis of brick b (inf when the ray is parallel to it). */
+VR_INLINE float brick_exit(float o, float d, float lo, float size)
 {
-    float size = (float)P->rect.z;
-    float3 lo = convert_float3(b) * size - 0.5f;
-    float3 hi = lo + size;
-    float3 inv = 1.0f / d_idx;
-    float3 texit = fmax((lo - o_idx) * inv, (hi - o_idx) * inv);
-    float t = fmin(texit.x, fmin(texit.y, texit.z));
-    int next = (int)ceil((t - t0) / P->origin.w - 0.5f);
-    return max(i + 1, next);
+    if (d == 0.0f) return INFINITY;
+    return ((d > 0.0f ? lo + size : lo) - o) / d;
 }
 
-inline void write_pixel(const Params *P, __global float4 *out, __global int4 *counters,
+/* First sample index past brick b, never going backwards. */
+VR_INLINE int skip_brick(const Params *P, int3 b, float3 o_idx, float3 d_idx, float t0, int i)
+{
+    float size = (float)P->rect.z;
+    float tx = brick_exit(o_idx.x, d_idx.x, b.x * size - 0.5f, size);
+    float ty = brick_exit(o_idx.y, d_idx.y, b.y * size - 0.5f, size);
+    float tz = brick_exit(o_idx.z, d_idx.z, b.z * size - 0.5f, size);
+    float t = VR_MIN(tx, VR_MIN(ty, tz));
+    float steps = (t - t0) / P->origin.w - 0.5f;
+    int next = (int)steps;
+    next += (float)next < steps;              /* ceil; negative values never exceed i + 1 */
+    return VR_MAX(i + 1, next);
+}
+
+VR_INLINE void write_pixel(const Params *P, __global float4 *out, __global int4 *counters,
                         int gx, int gy, Accum a, int4 count)
 {
     int px = P->image.z + gx, py = P->image.w + gy;
