@@ -24,14 +24,16 @@ def _dilate(values: np.ndarray, reduce) -> np.ndarray:
     return out
 
 
-def _block_reduce(values: np.ndarray, brick: int, reduce, fill: float) -> np.ndarray:
-    """``reduce`` over each ``brick``^3 block (the last partial block included)."""
-    nz, ny, nx = values.shape
-    bz, by, bx = (-(-n // brick) for n in (nz, ny, nx))
-    padded = np.full((bz * brick, by * brick, bx * brick), fill, dtype=values.dtype)
-    padded[:nz, :ny, :nx] = values
-    blocks = padded.reshape(bz, brick, by, brick, bx, brick)
-    return reduce.reduce(reduce.reduce(reduce.reduce(blocks, axis=5), axis=3), axis=1)
+def _block_reduce(values: np.ndarray, brick: int, reduce) -> np.ndarray:
+    """``reduce`` over each ``brick``^3 block (the last partial block included).
+
+    ``reduceat`` needs no padding, so a brick larger than the volume costs
+    nothing extra.
+    """
+    out = values
+    for axis in range(3):
+        out = reduce.reduceat(out, np.arange(0, out.shape[axis], brick), axis=axis)
+    return out
 
 
 def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
@@ -55,8 +57,8 @@ def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
         raw = raw.astype(np.float32)  # integer voxels: exact in float32 up to 2**24
     elif volume.nonfinite_count:
         raw = np.where(np.isfinite(raw), raw, np.nan)
-    lo = _block_reduce(_dilate(raw, np.fmin), brick, np.fmin, np.nan)
-    hi = _block_reduce(_dilate(raw, np.fmax), brick, np.fmax, np.nan)
+    lo = _block_reduce(_dilate(raw, np.fmin), brick, np.fmin)
+    hi = _block_reduce(_dilate(raw, np.fmax), brick, np.fmax)
     # Normalisation is monotonic, so the range maps through it endpoint by endpoint.
     vlo, vhi = volume.value_range
     scale = 1.0 / (vhi - vlo) if vhi > vlo else 0.0
