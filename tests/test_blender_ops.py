@@ -135,3 +135,148 @@ def test_device_info_reports_the_pocl_device(blender):
     import bpy
 
     assert bpy.ops.volray.device_info() == {"FINISHED"}
+
+
+# ---------------------------------------------------------------------- the modal benchmark
+class _Event:
+    def __init__(self, kind: str):
+        self.type = kind
+        self.value = "PRESS"
+
+
+class _WindowManager:
+    """Progress and timers as a UI would have them; there are no windows, as in background."""
+
+    windows = ()
+
+    def __init__(self):
+        self.progress = []
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def event_timer_remove(self, timer):
+        raise AssertionError("no timer was added")
+
+
+class _Context:
+    """The real context with a stand-in window manager."""
+
+    def __init__(self):
+        self.window_manager = _WindowManager()
+
+    def __getattr__(self, name):
+        import bpy
+
+        return getattr(bpy.context, name)
+
+
+def _modal_operator(blender):
+    """An object running VOLRAY_OT_benchmark's own modal code (Blender cannot instantiate operators)."""
+    import importlib
+
+    cls = importlib.import_module(f"{blender}.addon.blender.ops.benchmark").VOLRAY_OT_benchmark
+
+    class ModalBenchmark:
+        bl_idname = cls.bl_idname
+        start, modal, _run, _finish = cls.start, cls.modal, cls._run, cls._finish
+        _job = _timer = None
+
+        def __init__(self):
+            self.reports = []
+
+        def report(self, level, message):
+            self.reports.append((next(iter(level)), message))
+
+    return ModalBenchmark()
+
+
+def test_benchmark_job_steps_and_keeps_a_failed_variant_pending(blender):
+    import importlib
+
+    job_cls = importlib.import_module(f"{blender}.addon.blender.ops.benchmark").BenchmarkJob
+    ran = []
+
+    def run(variants):
+        if variants == ["ESS"]:
+            raise RuntimeError("device lost")
+        ran.extend(variants)
+
+    job = job_cls(["BVR", "ESS", "FAST"], run)
+    job.step()
+    with pytest.raises(RuntimeError):
+        job.step()
+    assert ran == ["BVR"] and job.pending == ["ESS", "FAST"] and job.done == 1 and not job.finished
+    assert job.cancel_note() == "benchmark cancelled after 1 of 3 variants (not run: ESS, FAST)"
+
+
+def test_modal_benchmark_cancel_keeps_rows_marked_incomplete(blender, clean_scene, npy_volume, tmp_path):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    props = clean_scene.volray
+    props.width = props.height = 16
+    props.use_tvs = props.use_rbdv = True
+    props.repeats, props.sequential = 1, False
+    context, op = _Context(), _modal_operator(blender)
+    op.start(context)
+    table = clean_scene.volray_results
+    assert not table.complete and op._job.total == 4
+    assert op.modal(context, _Event("MOUSEMOVE")) == {"PASS_THROUGH"}
+    assert op.modal(context, _Event("TIMER")) == {"RUNNING_MODAL"}
+    assert op.modal(context, _Event("TIMER")) == {"RUNNING_MODAL"}
+    assert [r.variant for r in table.runs] == ["BVR", "TVS"] and not table.complete
+    assert op.modal(context, _Event("ESC")) == {"CANCELLED"}
+    assert [r.variant for r in table.runs] == ["BVR", "TVS"] and not table.complete
+    results = json.loads(table.json)
+    assert results["complete"] is False
+    assert "benchmark cancelled after 2 of 4 variants (not run: RBDV, FAST)" in results["notes"]
+    assert op.reports[-1][0] == "WARNING" and "incomplete" in op.reports[-1][1]
+    assert context.window_manager.progress[-1] == ("end",)
+    # The export says so too: an incomplete table is never passed off as complete.
+    out = tmp_path / "table.json"
+    assert bpy.ops.volray.export_table(filepath=str(out), format="JSON") == {"FINISHED"}
+    assert json.loads(out.read_text())["complete"] is False
+
+    # Run to the end: every row, and the table complete again.
+    op = _modal_operator(blender)
+    op.start(context)
+    states = [op.modal(context, _Event("TIMER")) for _ in range(4)]
+    assert states == [{"RUNNING_MODAL"}] * 3 + [{"FINISHED"}]
+    assert [r.variant for r in table.runs] == ["BVR", "TVS", "RBDV", "FAST"] and table.complete
+    assert json.loads(table.json)["complete"] is True
+
+
+def test_modal_benchmark_error_stops_and_marks_incomplete(blender, clean_scene, npy_volume):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    props = clean_scene.volray
+    props.width = props.height = 12
+    props.repeats, props.sequential = 1, False
+    context, op = _Context(), _modal_operator(blender)
+    op.start(context)
+    assert op.modal(context, _Event("TIMER")) == {"RUNNING_MODAL"}
+    props.device = "no-such-device-anywhere"
+    assert op.modal(context, _Event("TIMER")) == {"CANCELLED"}
+    assert op.reports[-1][0] == "ERROR" and "no OpenCL device matches" in op.reports[-1][1]
+    table = clean_scene.volray_results
+    assert [r.variant for r in table.runs] == ["BVR"] and not table.complete
+    assert any("stopped by an error" in note for note in json.loads(table.json)["notes"])
+
+
+def test_benchmark_invoked_headless_runs_in_execute(clean_scene, npy_volume):
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    props = clean_scene.volray
+    props.width = props.height = 12
+    props.repeats, props.sequential = 1, False
+    assert bpy.ops.volray.benchmark("INVOKE_DEFAULT") == {"FINISHED"}
+    assert clean_scene.volray_results.complete and len(clean_scene.volray_results.runs) == 2

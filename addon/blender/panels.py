@@ -1,6 +1,8 @@
 """Sidebar panels: settings and buttons in the 3D Viewport, the speedup table in the Image Editor.
 
-Panels only draw properties and operator buttons; all work is in operators.
+Panels only draw properties and operator buttons; all work is in operators,
+and what the table shows (row order, TVS/RBDV ratios) is computed in
+:mod:`results_store`.  Every panel sits in a sidebar tab named "Volray".
 """
 
 from __future__ import annotations
@@ -8,17 +10,20 @@ from __future__ import annotations
 import bpy
 
 from ..core.settings import VARIANTS
+from .results_store import table_rows, tvs_rbdv_ratios
 from .volume_objects import is_volray_volume
+
+CATEGORY = "Volray"
 
 
 class VOLRAY_PT_viewport(bpy.types.Panel):
-    """Volume, transfer function, render settings and actions."""
+    """The active volume and the actions: import, EVIC, preview, render, benchmark."""
 
     bl_label = "Volray"
     bl_idname = "VOLRAY_PT_viewport"
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
-    bl_category = "Volray"
+    bl_category = CATEGORY
 
     def draw(self, context):
         layout = self.layout
@@ -35,31 +40,6 @@ class VOLRAY_PT_viewport(bpy.types.Panel):
         box.operator("volray.import_volume", icon="IMPORT")
 
         col = layout.column(align=True)
-        col.prop(props, "transfer")
-        col.prop(props, "step")
-        col.prop(props, "ert_threshold")
-        col.prop(props, "brick")
-        row = layout.row(align=True)
-        row.prop(props, "width")
-        row.prop(props, "height")
-
-        layout.label(text="Variants")
-        grid_flow = layout.grid_flow(columns=3, align=True)
-        for variant in VARIANTS:
-            grid_flow.prop(props, f"use_{variant.lower()}", toggle=True)
-
-        col = layout.column(align=True)
-        col.prop(props, "camera_source")
-        if props.camera_source == "ORBIT":
-            col.prop(props, "azimuth")
-            col.prop(props, "elevation")
-        layout.prop(props, "device")
-        row = layout.row(align=True)
-        row.prop(props, "sequential")
-        row.prop(props, "reference")
-        layout.prop(props, "repeats")
-
-        col = layout.column(align=True)
         row = col.row(align=True)
         row.operator("volray.evic")
         row.operator("volray.preview", icon="HIDE_OFF")
@@ -71,18 +51,92 @@ class VOLRAY_PT_viewport(bpy.types.Panel):
         layout.operator("volray.device_info", icon="INFO")
 
 
+class VOLRAY_PT_transfer(bpy.types.Panel):
+    """Transfer function: a preset, or a colour ramp edited with Blender's own ramp widget."""
+
+    bl_label = "Transfer Function"
+    bl_idname = "VOLRAY_PT_transfer"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
+    bl_parent_id = "VOLRAY_PT_viewport"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.volray
+        layout.prop(props, "transfer", text="")
+        layout.operator_menu_enum("volray.ramp_from_preset", "preset", text="Ramp from Preset", icon="COLOR")
+        tex = props.ramp
+        if tex is None or tex.color_ramp is None:
+            if props.transfer == "RAMP":
+                layout.label(text="No ramp yet: pick Ramp from Preset", icon="ERROR")
+            return
+        col = layout.column()
+        col.active = props.transfer == "RAMP"  # greyed out, not hidden, while a preset is used
+        col.template_color_ramp(tex, "color_ramp", expand=True)
+        col.prop(props, "ramp_space", expand=True)
+        if props.ramp_space == "DATA":
+            row = col.row(align=True)
+            row.prop(props, "ramp_window_min", text="Min")
+            row.prop(props, "ramp_window_max", text="Max")
+            col.operator("volray.ramp_fit_window", icon="FULLSCREEN_EXIT")
+
+
+class VOLRAY_PT_render_settings(bpy.types.Panel):
+    """Image size, sampling, variants, camera, device and benchmark options."""
+
+    bl_label = "Render Settings"
+    bl_idname = "VOLRAY_PT_render_settings"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
+    bl_parent_id = "VOLRAY_PT_viewport"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.volray
+        col = layout.column(align=True)
+        col.prop(props, "step")
+        col.prop(props, "ert_threshold")
+        col.prop(props, "brick")
+        row = layout.row(align=True)
+        row.prop(props, "width")
+        height = row.row(align=True)
+        # The scene camera's aspect decides the height then; show the field, but inactive.
+        height.active = not (props.camera_source == "SCENE" and props.match_scene_aspect)
+        height.prop(props, "height")
+
+        layout.label(text="Variants")
+        grid_flow = layout.grid_flow(columns=3, align=True)
+        for variant in VARIANTS:
+            grid_flow.prop(props, f"use_{variant.lower()}", toggle=True)
+
+        col = layout.column(align=True)
+        col.prop(props, "camera_source")
+        if props.camera_source == "ORBIT":
+            col.prop(props, "azimuth")
+            col.prop(props, "elevation")
+        elif props.camera_source == "SCENE":
+            col.prop(props, "match_scene_aspect")
+        layout.prop(props, "device")
+        row = layout.row(align=True)
+        row.prop(props, "sequential")
+        row.prop(props, "reference")
+        layout.prop(props, "repeats")
+
+
 def _cell(value: float, fmt: str) -> str:
-    return "-" if value < 0 else fmt.format(value)
+    return "-" if value is None or value < 0 else fmt.format(value)
 
 
 class VOLRAY_PT_results(bpy.types.Panel):
-    """The speedup table, the selected run's statistics and export."""
+    """The speedup table (per volume and variant), the selected run's statistics and export."""
 
     bl_label = "Volray Results"
     bl_idname = "VOLRAY_PT_results"
     bl_space_type = "IMAGE_EDITOR"
     bl_region_type = "UI"
-    bl_category = "Volray"
+    bl_category = CATEGORY
 
     def draw(self, context):
         layout = self.layout
@@ -94,17 +148,22 @@ class VOLRAY_PT_results(bpy.types.Panel):
         layout.label(text=f"Sequential: {table.sequential_device}")
         layout.label(text=table.settings_text)
         if not table.complete:
-            layout.label(text="Incomplete: the benchmark was cancelled", icon="ERROR")
+            layout.label(text="Incomplete: the benchmark was cancelled or stopped", icon="ERROR")
         grid = layout.grid_flow(columns=5, row_major=True, even_columns=False, align=True)
         for head in ("Volume", "Variant", "Seq s", "Par s", "Speedup"):
             grid.label(text=head)
-        for i, run in enumerate(table.runs):
+        for i, run in table_rows(table):
             grid.operator("volray.show_image", text=run.volume, emboss=i == table.active).index = i
             grid.label(text=run.variant)
             grid.label(text=_cell(run.sequential_s, "{:.3f}"))
             grid.label(text=_cell(run.parallel_s, "{:.4f}"))
             grid.label(text=_cell(run.speedup, "x{:.1f}"))
-        self._draw_tvs_rbdv(layout, table)
+        ratios = tvs_rbdv_ratios(table)
+        if ratios:
+            box = layout.box()
+            box.label(text="TVS vs RBDV (parallel s, TVS / RBDV)")
+            for vol, tvs, rbdv, ratio in ratios:
+                box.label(text=f"{vol}: {_cell(tvs, '{:.4f}')} / {_cell(rbdv, '{:.4f}')}  {_cell(ratio, 'x{:.2f}')}")
         if 0 <= table.active < len(table.runs):
             run = table.runs[table.active]
             box = layout.box()
@@ -115,18 +174,5 @@ class VOLRAY_PT_results(bpy.types.Panel):
                 box.label(text=f"RMSE {run.rmse:.2e}, max {run.max_abs_error:.2e}, PSNR {run.psnr_db:.1f} dB")
         layout.operator("volray.export_table", icon="EXPORT")
 
-    @staticmethod
-    def _draw_tvs_rbdv(layout, table):
-        rows = {(r.volume, r.variant): r for r in table.runs}
-        volumes = sorted({r.volume for r in table.runs})
-        pairs = [(v, rows[(v, "TVS")], rows[(v, "RBDV")]) for v in volumes if (v, "TVS") in rows and (v, "RBDV") in rows]
-        if not pairs:
-            return
-        box = layout.box()
-        box.label(text="TVS vs RBDV (parallel s, ratio)")
-        for vol, tvs, rbdv in pairs:
-            ratio = tvs.parallel_s / rbdv.parallel_s if rbdv.parallel_s > 0 else -1.0
-            box.label(text=f"{vol}: {tvs.parallel_s:.4f} / {rbdv.parallel_s:.4f}  {_cell(ratio, 'x{:.2f}')}")
 
-
-CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_results)
+CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_results)

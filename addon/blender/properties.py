@@ -7,14 +7,32 @@ file shows its table again.
 from __future__ import annotations
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ..core.settings import VARIANTS
 from ..core.transfer import PRESETS
 
 PRESET_ITEMS = [("auto", "Auto", "Pick a preset from the volume's values (CT window for Hounsfield units)")] + [
     (name, name.replace("-", " ").title(), spec["description"]) for name, spec in PRESETS.items()]
+
+#: The transfer-function choices: Auto, every preset, and the panel's colour ramp.
+TRANSFER_ITEMS = PRESET_ITEMS + [
+    ("RAMP", "Colour Ramp", ("The colour ramp below: position 0..1 spans the volume's value range, or the data "
+                             "window when Data Window is on; alpha is the opacity per voxel step"))]
+
+RAMP_SPACE_ITEMS = [
+    ("NORMALIZED", "Value Range", "Ramp 0..1 spans the volume's own value range (any unitless data)"),
+    ("DATA", "Data Window", ("Ramp 0..1 spans Window Min..Max in data units (Hounsfield units for CT), the "
+                             "same for every volume")),
+]
 
 CAMERA_ITEMS = [
     ("SCENE", "Scene Camera", "Render from the scene's active camera"),
@@ -26,8 +44,18 @@ CAMERA_ITEMS = [
 class VolraySettings(bpy.types.PropertyGroup):
     """What the Volray panel renders and how."""
 
-    transfer: EnumProperty(name="Transfer Function", items=PRESET_ITEMS, default="auto",
-                           description="Transfer-function preset mapping values to colour and opacity")
+    transfer: EnumProperty(name="Transfer Function", items=TRANSFER_ITEMS, default="auto",
+                           description="Transfer-function preset, or the colour ramp, mapping values to colour "
+                                       "and opacity")
+    ramp: PointerProperty(type=bpy.types.Texture, name="Colour Ramp",
+                          description="Texture whose colour ramp is the transfer function when Transfer Function "
+                                      "is Colour Ramp (made by 'Ramp from Preset')")
+    ramp_space: EnumProperty(name="Ramp Span", items=RAMP_SPACE_ITEMS, default="NORMALIZED",
+                             description="What the ramp's 0..1 positions stand for")
+    ramp_window_min: FloatProperty(name="Window Min", default=-1000.0,
+                                   description="Data value at ramp position 0 (Data Window)")
+    ramp_window_max: FloatProperty(name="Window Max", default=3000.0,
+                                   description="Data value at ramp position 1 (Data Window)")
     width: IntProperty(name="Width", default=256, min=1, max=4096, description="Image width in pixels")
     height: IntProperty(name="Height", default=256, min=1, max=4096, description="Image height in pixels")
     step: FloatProperty(name="Step", default=0.5, min=1 / 64, max=8.0, precision=3,
@@ -37,6 +65,9 @@ class VolraySettings(bpy.types.PropertyGroup):
     brick: IntProperty(name="Brick", default=8, min=1, max=256, description="ESS brick edge in voxels")
     camera_source: EnumProperty(name="Camera", items=CAMERA_ITEMS, default="ORBIT",
                                 description="Where the view comes from")
+    match_scene_aspect: BoolProperty(name="Scene Aspect", default=True,
+                                     description="With the scene camera, the height follows the scene's output "
+                                                 "aspect ratio, so the image frames what the camera view shows")
     azimuth: FloatProperty(name="Azimuth", default=30.0, description="Orbit azimuth in degrees")
     elevation: FloatProperty(name="Elevation", default=20.0, min=-89.0, max=89.0,
                              description="Orbit elevation in degrees")

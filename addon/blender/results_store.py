@@ -61,3 +61,40 @@ def store_results(context, results: dict, *, show: bool = True) -> list:
     if show and images:
         show_in_image_editor(context, images[-1])
     return images
+
+
+def mark_incomplete(context, note: str) -> None:
+    """Mark the table (and its JSON, which exports read) as incomplete, with ``note`` saying why."""
+    table = context.scene.volray_results
+    table.complete = False
+    if table.json:
+        results = json.loads(table.json)
+        results["complete"] = False
+        results.setdefault("notes", []).append(note)
+        table.json = json.dumps(results)
+
+
+def table_rows(table) -> list[tuple[int, object]]:
+    """``(index, row)`` pairs in the thesis's layout: grouped by volume, variants in table order."""
+    from ..core.settings import VARIANTS
+
+    order = {v: i for i, v in enumerate(VARIANTS)}
+    volumes: dict[str, int] = {}
+    for run in table.runs:
+        volumes.setdefault(run.volume, len(volumes))  # volumes in the order they were first measured
+    return sorted(enumerate(table.runs), key=lambda ir: (volumes[ir[1].volume], order.get(ir[1].variant, 99)))
+
+
+def tvs_rbdv_ratios(table) -> list[tuple[str, float, float, float | None]]:
+    """``(volume, TVS s, RBDV s, TVS/RBDV)`` for every volume with both rows: what branch distribution buys.
+
+    The ratio is None when either time is missing.
+    """
+    rows = {(r.volume, r.variant): r for r in table.runs}
+    out = []
+    for _, run in table_rows(table):
+        if run.variant != "TVS" or (run.volume, "RBDV") not in rows:
+            continue
+        tvs, rbdv = run.parallel_s, rows[(run.volume, "RBDV")].parallel_s
+        out.append((run.volume, tvs, rbdv, tvs / rbdv if tvs > 0 and rbdv > 0 else None))
+    return out

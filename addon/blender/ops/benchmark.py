@@ -1,11 +1,15 @@
 """volray.benchmark: sequential and parallel timings for the chosen variants, with progress.
 
 With a UI it runs modally, one variant per timer tick, and Esc cancels; the
-rows gathered so far stay, marked incomplete.  Headless (no event loop) it
-runs everything in ``execute``.
+rows gathered so far stay, marked incomplete.  Headless (no event loop:
+timers never fire) it runs everything in ``execute``.  The modal state lives
+in :class:`BenchmarkJob`, a plain object, so its logic is tested without an
+event loop.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import bpy
 
@@ -13,12 +17,50 @@ from .common import report_error
 from .render import run_benchmark
 
 
+class BenchmarkJob:
+    """The variants a modal benchmark still has to run, one per step.
+
+    Parameters
+    ----------
+    variants : list of str
+        What to run, in order.
+    run : callable
+        ``run([variant])``: measures one variant and stores its rows in the scene.
+    """
+
+    def __init__(self, variants: list[str], run: Callable[[list[str]], object]):
+        self.pending = list(variants)
+        self.total = len(self.pending)
+        self.done = 0
+        self._run = run
+
+    @property
+    def finished(self) -> bool:
+        """True when every variant has run."""
+        return not self.pending
+
+    def step(self) -> None:
+        """Run the next variant; an exception leaves it pending (nothing was stored for it)."""
+        self._run([self.pending[0]])
+        self.pending.pop(0)
+        self.done += 1
+
+    def cancel_note(self) -> str:
+        """Why the table is incomplete, for the report and the results' notes."""
+        missing = ", ".join(self.pending) or "none"
+        return f"benchmark cancelled after {self.done} of {self.total} variants (not run: {missing})"
+
+
 class VOLRAY_OT_benchmark(bpy.types.Operator):
     """Time every chosen variant sequentially and in parallel and fill the speedup table (Esc cancels)"""
 
     bl_idname = "volray.benchmark"
     bl_label = "Benchmark"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
+
+    # Plain class attributes, not annotations: Blender reads annotations as operator properties.
+    _job = None
+    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -47,45 +89,54 @@ class VOLRAY_OT_benchmark(bpy.types.Operator):
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        from ..properties import chosen_variants
-
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        self._pending = chosen_variants(context.scene.volray) or ["BVR"]
-        self._total = len(self._pending)
-        self._done = 0
-        context.scene.volray_results.complete = False
+        self.start(context)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.05, window=context.window)
-        wm.progress_begin(0.0, float(self._total))
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
+    def start(self, context) -> None:
+        """Set up the job; until it finishes, the table counts as incomplete."""
+        from ..properties import chosen_variants
+
+        self._job = BenchmarkJob(chosen_variants(context.scene.volray) or ["BVR"],
+                                 lambda variants: self._run(context, variants))
+        context.scene.volray_results.complete = False
+        context.window_manager.progress_begin(0.0, float(self._job.total))
+
     def modal(self, context, event):
+        from ..results_store import mark_incomplete
+
+        job = self._job
         if event.type == "ESC":
+            note = job.cancel_note()
             self._finish(context)
-            self.report({"WARNING"}, f"Benchmark cancelled after {self._done} of {self._total} variants; "
-                                     "the table is marked incomplete")
+            mark_incomplete(context, note)
+            self.report({"WARNING"}, f"{note[0].upper()}{note[1:]}; the table is marked incomplete")
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        variant = self._pending.pop(0)
         try:
-            self._run(context, [variant])
+            job.step()
         except Exception as exc:  # noqa: BLE001
+            note = job.cancel_note()
             self._finish(context)
+            mark_incomplete(context, note.replace("cancelled", "stopped by an error"))
             return report_error(self, exc)
-        self._done += 1
-        context.window_manager.progress_update(float(self._done))
-        if self._pending:
+        context.window_manager.progress_update(float(job.done))
+        if not job.finished:
+            # Each one-variant run stores its rows as complete; the table as a whole is not yet.
             context.scene.volray_results.complete = False
             return {"RUNNING_MODAL"}
         self._finish(context)
-        context.scene.volray_results.complete = True
-        self.report({"INFO"}, f"Benchmarked {self._done} variants")
+        self.report({"INFO"}, f"Benchmarked {job.done} variants")
         return {"FINISHED"}
 
     def _finish(self, context):
         wm = context.window_manager
-        wm.event_timer_remove(self._timer)
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
         wm.progress_end()

@@ -26,12 +26,27 @@ def report_error(operator, exc: Exception) -> set[str]:
     return {"CANCELLED"}
 
 
-def render_settings(props):
-    """The core's RenderSettings from the scene's Volray settings."""
+def image_size(context, props) -> tuple[int, int]:
+    """The image size a render uses: Width x Height, or Width x the scene camera's aspect.
+
+    With the scene camera and *Scene Aspect* on, the height follows the scene's
+    output frame (resolution times pixel aspect), so the image frames exactly
+    what Blender's camera view shows; Volray's pixels are square.
+    """
+    render = context.scene.render
+    if props.camera_source == "SCENE" and props.match_scene_aspect:
+        aspect = (render.resolution_y * render.pixel_aspect_y) / (render.resolution_x * render.pixel_aspect_x)
+        return props.width, max(1, round(props.width * aspect))
+    return props.width, props.height
+
+
+def render_settings(props, size: tuple[int, int] | None = None):
+    """The core's RenderSettings from the scene's Volray settings (``size`` overrides Width x Height)."""
     from ...core.settings import RenderSettings
 
-    return RenderSettings(width=props.width, height=props.height, step=props.step,
-                          ert_threshold=props.ert_threshold, brick=props.brick)
+    width, height = size or (props.width, props.height)
+    return RenderSettings(width=width, height=height, step=props.step, ert_threshold=props.ert_threshold,
+                          brick=props.brick)
 
 
 def device_spec(context, props) -> str | None:
@@ -56,5 +71,6 @@ def camera_for(context, props, obj, width: int, height: int):
         region = getattr(context, "region_data", None)
         if region is None:
             raise VolrayError("no 3D Viewport here: run from the viewport or choose Scene Camera or Orbit")
-        return from_view(region, obj, width, height)
+        space = getattr(context, "space_data", None)
+        return from_view(region, obj, width, height, lens=getattr(space, "lens", 50.0), scene=context.scene)
     return Camera.orbit_volume(voxels_of(obj), props.azimuth, props.elevation)

@@ -12,7 +12,7 @@ class VOLRAY_OT_evic(bpy.types.Operator):
 
     bl_idname = "volray.evic"
     bl_label = "EVIC"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):

@@ -32,7 +32,7 @@ class VOLRAY_OT_export_table(bpy.types.Operator, ExportHelper):
 
     bl_idname = "volray.export_table"
     bl_label = "Export Table"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     filename_ext = ".md"
     format: EnumProperty(name="Format", items=[f[:3] for f in FORMATS], default="MARKDOWN")

@@ -56,11 +56,20 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
             selected.select_set(False)
         obj.select_set(True)
         context.view_layer.objects.active = obj
-        vol = plan.volume
-        nan = f", {vol.nonfinite_count} NaN/Inf voxels made transparent" if vol.nonfinite_count else ""
-        self.report({"INFO"}, f"Imported {vol.name}: {'x'.join(map(str, vol.data.shape))} (z, y, x) "
-                              f"{vol.data.dtype}{nan}")
+        self.report({"INFO"}, import_summary(plan))
         return {"FINISHED"}
+
+
+def import_summary(plan) -> str:
+    """The one-line INFO report of an import: shape, type, bad voxels, and what the reader noted."""
+    vol = plan.volume
+    parts = [f"Imported {vol.name}: {'x'.join(map(str, vol.data.shape))} (z, y, x) {vol.data.dtype}"]
+    if vol.nonfinite_count:
+        parts.append(f"{vol.nonfinite_count} NaN/Inf voxels made transparent")
+    if vol.info.get("note"):
+        parts.append(str(vol.info["note"]))
+    parts.extend(plan.notes)
+    return "; ".join(parts)
 
 
 def menu_import(self, context):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty
 
-from .common import render_settings, report_error
+from .common import image_size, render_settings, report_error
 from .render import run_benchmark
 
 
@@ -14,7 +14,7 @@ class VOLRAY_OT_preview(bpy.types.Operator):
 
     bl_idname = "volray.preview"
     bl_label = "Preview"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     size: IntProperty(name="Size", default=192, min=16, max=1024, description="Longer image edge in pixels")
 
@@ -26,7 +26,8 @@ class VOLRAY_OT_preview(bpy.types.Operator):
 
     def execute(self, context):
         props = context.scene.volray
-        aspect = props.height / props.width
+        width, height = image_size(context, props)
+        aspect = height / width
         w, h = (self.size, max(1, round(self.size * aspect))) if aspect <= 1 else (max(1, round(self.size / aspect)),
                                                                                   self.size)
         try:

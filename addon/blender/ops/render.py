@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .common import camera_for, device_spec, render_settings, report_error
+from .common import camera_for, device_spec, image_size, render_settings, report_error
 
 
 def run_benchmark(context, *, sequential: bool, reference: bool, repeats: int, warmup: int, progress=None,
@@ -13,18 +13,19 @@ def run_benchmark(context, *, sequential: bool, reference: bool, repeats: int, w
     from ...core.benchmark import BenchmarkConfig, benchmark
     from ..properties import chosen_variants
     from ..results_store import store_results
+    from ..transfer_ramp import transfer_for
     from ..volume_objects import voxels_of
 
     props = context.scene.volray
     obj = context.active_object
     volume = voxels_of(obj)
     volume.name = obj.name
-    settings = settings or render_settings(props)
+    settings = settings or render_settings(props, image_size(context, props))
     config = BenchmarkConfig(variants=variants or chosen_variants(props) or ["BVR"], settings=settings,
                              repeats=repeats, warmup=warmup, sequential=sequential, reference=reference,
                              device=device_spec(context, props))
     camera = camera_for(context, props, obj, settings.width, settings.height)
-    results = benchmark([volume], config, transfer=props.transfer, camera=camera, progress=progress)
+    results = benchmark([volume], config, transfer=transfer_for(props), camera=camera, progress=progress)
     store_results(context, results)
     return results
 

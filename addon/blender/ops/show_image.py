@@ -11,7 +11,7 @@ class VOLRAY_OT_show_image(bpy.types.Operator):
 
     bl_idname = "volray.show_image"
     bl_label = "Show Image"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name="Row", default=-1, description="Results row (-1: the active row)")
 

@@ -1,0 +1,46 @@
+"""volray.ramp_from_preset: fill the colour-ramp transfer function from a preset."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty
+
+from ...core.errors import VolrayError
+from ..properties import PRESET_ITEMS
+from .common import report_error
+
+
+class VOLRAY_OT_ramp_from_preset(bpy.types.Operator):
+    """Fill the colour ramp from a transfer-function preset and render with the ramp"""
+
+    bl_idname = "volray.ramp_from_preset"
+    bl_label = "Ramp from Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: EnumProperty(name="Preset", items=PRESET_ITEMS, default="auto",
+                         description="Preset copied into the ramp (Auto: the one the active volume would get)")
+
+    def execute(self, context):
+        from ...core.transfer import preset, preset_for
+        from ..transfer_ramp import fill_ramp, ramp_texture
+        from ..volume_objects import is_volray_volume, voxels_of
+
+        props = context.scene.volray
+        try:
+            if self.preset == "auto":
+                if not is_volray_volume(context.active_object):
+                    raise VolrayError("Auto needs an active volume: select one, or pick a preset")
+                tf = preset_for(voxels_of(context.active_object))
+            else:
+                tf = preset(self.preset)
+            tex = ramp_texture(props, create=True)
+            space, window = fill_ramp(tex.color_ramp, tf)
+        except Exception as exc:  # noqa: BLE001 - every failure becomes one report
+            return report_error(self, exc)
+        props.ramp_space = space
+        if window is not None:
+            props.ramp_window_min, props.ramp_window_max = window
+        props.transfer = "RAMP"
+        span = f"window {window[0]:g}..{window[1]:g}" if window else "the value range"
+        self.report({"INFO"}, f"Colour ramp '{tex.name}' from {tf.name} ({len(tf.points)} stops over {span})")
+        return {"FINISHED"}

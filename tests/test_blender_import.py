@@ -1,0 +1,300 @@
+"""Importing real files in Blender: what is referenced, what is written, what is refused.
+
+The real volumes live in ``../shared/data`` (see its README); tests that need
+them skip when it is absent.  Every test points the extension's cache folder
+at ``tmp_path``, so "no cache file written" can be checked by listing it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.blender
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+
+
+def data_file(relative: str) -> Path:
+    path = DATA / relative
+    if not path.exists():
+        pytest.skip(f"{path} is absent: the real volumes come from ../shared/data (see its README)")
+    return path
+
+
+def digest(path: Path) -> tuple[float, str]:
+    """Modification time and content hash: a file Volray must not touch keeps both."""
+    return path.stat().st_mtime_ns, hashlib.blake2b(path.read_bytes(), digest_size=16).hexdigest()
+
+
+def scene_state(bpy) -> tuple:
+    """What a refused import must leave as it was."""
+    return (len(bpy.data.objects), len(bpy.data.volumes), len(bpy.data.images), len(bpy.data.textures),
+            len(bpy.context.scene.collection.all_objects))
+
+
+def listing(folder: Path) -> dict[str, tuple]:
+    return {p.name: digest(p) for p in sorted(folder.iterdir())} if folder.exists() else {}
+
+
+@pytest.fixture
+def cache(blender, clean_scene, tmp_path):
+    """The cache folder, set in the preferences to a fresh folder under ``tmp_path``."""
+    import bpy
+
+    prefs = bpy.context.preferences.addons[blender].preferences
+    folder = tmp_path / "cache"
+    prefs.cache_dir = str(folder)
+    yield folder
+    prefs.cache_dir = ""
+
+
+@pytest.fixture
+def modules(blender):
+    def get(name):
+        return importlib.import_module(f"{blender}.addon.{name}")
+
+    return get
+
+
+def import_ok(bpy, path, **kwargs):
+    assert bpy.ops.volray.import_volume(filepath=str(path), **kwargs) == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def world_box_size(modules, obj) -> np.ndarray:
+    """Size of the volume's box in Blender units, from the object's world matrix (not ``obj.dimensions``,
+    which Blender rounds up to 8-voxel blocks)."""
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    m = np.array(obj.matrix_world)
+    corners = np.array([[x, y, z, 1.0] for x in (vol.box_min[0], vol.box_max[0])
+                        for y in (vol.box_min[1], vol.box_max[1]) for z in (vol.box_min[2], vol.box_max[2])])
+    world = corners @ m.T
+    return world[:, :3].max(axis=0) - world[:, :3].min(axis=0)
+
+
+# ---------------------------------------------------------------------- OpenVDB files
+def test_vdb_is_referenced_directly_and_left_untouched(cache, modules):
+    import bpy
+
+    path = data_file("vdb/smoke1.vdb")
+    before = digest(path)
+    obj = import_ok(bpy, path)
+    assert obj.type == "VOLUME" and Path(bpy.path.abspath(obj.data.filepath)) == path.resolve()
+    assert obj["volray_vdb"] == str(path.resolve()) and obj["volray_grid"] == "density"
+    assert obj.data.grids.is_loaded and obj.data.grids[obj.data.grids.active_index].name == "density"
+    assert listing(cache) == {}, "a .vdb must not be converted into the cache folder"
+    assert digest(path) == before
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    assert vol.data.shape == (112, 222, 111)
+
+
+def test_nan_voxels_are_counted_reported_and_render_transparent(cache, capfd):
+    import bpy
+
+    path = data_file("vdb/hydrogen_nan.vdb")
+    capfd.readouterr()
+    obj = import_ok(bpy, path)
+    out = capfd.readouterr()
+    assert "1 NaN/Inf voxels made transparent" in out.out + out.err, "the INFO report names the bad voxel"
+    assert obj["volray_nonfinite"] == 1 and obj["volray_grid"] == "posdensity"
+    props = bpy.context.scene.volray
+    props.width = props.height = 24
+    props.use_fast = False
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    img = bpy.data.images[bpy.context.scene.volray_results.runs[0].image]
+    rgba = np.empty(24 * 24 * 4, np.float32)
+    img.pixels.foreach_get(rgba)
+    assert np.isfinite(rgba).all() and rgba[3::4].max() > 0.01
+    assert listing(cache) == {}
+
+
+def test_double_grid_imports(cache, modules):
+    import bpy
+
+    obj = import_ok(bpy, data_file("vdb/smoke_double.vdb"))
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    assert vol.data.dtype == np.float64 and vol.data.shape == (64, 64, 128)
+    assert listing(cache) == {}
+
+
+def test_same_named_grids_are_chosen_by_index(cache, modules):
+    import bpy
+
+    path = data_file("vdb/multigrid_same_names.vdb")
+    grids = modules("core.readers").list_grids(str(path))
+    assert [g["name"] for g in grids] == ["density"] * 3 and [g["index"] for g in grids] == [0, 1, 2]
+    objects = modules("blender.volume_objects")
+    shapes = {}
+    for index in (1, 0, 2):
+        obj = import_ok(bpy, path, grid_index=index)
+        assert obj["volray_grid_index"] == index and obj.data.grids.active_index == index
+        shapes[index] = objects.voxels_of(obj).data.shape
+        lo, hi = grids[index]["bbox"]
+        assert shapes[index] == tuple(int(hi[a] - lo[a] + 1) for a in (2, 1, 0))
+    assert shapes[1] != shapes[0], "index 1 is a different grid"
+    # Read again from the file (a new session has no voxels in memory): the same grid comes back.
+    objects.forget_voxels()
+    obj = next(o for o in bpy.data.objects if o.get("volray_grid_index") == 1)
+    assert objects.voxels_of(obj).data.shape == shapes[1]
+    assert listing(cache) == {}
+
+
+@pytest.mark.parametrize(("name", "message"), [
+    ("vdb/levelset_sphere.vdb", r"is a level set \(a signed distance, not a density\)"),
+    ("vdb/points_sphere.vdb", r"is a point data grid .* not a volume; convert the points"),
+])
+def test_non_density_grids_are_refused_and_change_nothing(cache, name, message):
+    import bpy
+
+    path = data_file(name)
+    before, file_before = scene_state(bpy), digest(path)
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.volray.import_volume(filepath=str(path))
+    assert scene_state(bpy) == before and listing(cache) == {} and digest(path) == file_before
+
+
+# ---------------------------------------------------------------------- broken files of every format
+def _valid_file(fmt: str, folder: Path) -> Path:
+    data = (np.arange(16**3).reshape(16, 16, 16) % 200).astype(np.uint8)
+    path = folder / {"vdb": "v.vdb", "nii": "v.nii.gz", "nrrd": "v.nrrd", "npy": "v.npy", "tiff": "v.tif"}[fmt]
+    if fmt == "vdb":
+        shutil.copy(data_file("vdb/smoke_double.vdb"), path)
+    elif fmt == "nii":
+        nibabel = pytest.importorskip("nibabel")
+        nibabel.save(nibabel.Nifti1Image(data, np.eye(4)), str(path))
+    elif fmt == "nrrd":
+        nrrd = pytest.importorskip("nrrd")
+        nrrd.write(str(path), data)
+    elif fmt == "npy":
+        np.save(path, data)
+    else:
+        tifffile = pytest.importorskip("tifffile")
+        tifffile.imwrite(path, data)
+    return path
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage"])
+@pytest.mark.parametrize("fmt", ["vdb", "nii", "nrrd", "npy", "tiff"])
+def test_broken_files_report_and_change_nothing(cache, tmp_path, fmt, damage):
+    import bpy
+
+    folder = tmp_path / "files"
+    folder.mkdir()
+    path = _valid_file(fmt, folder)
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2] if damage == "truncated" else b"\x00not a volume at all" * 20)
+    cache.mkdir()
+    (cache / "keep.vdb").write_bytes(b"someone else's file")  # the folder must stay exactly as it was
+    before, cache_before, file_before = scene_state(bpy), listing(cache), digest(path)
+    with pytest.raises(RuntimeError, match=r"(?i)(read|damaged|header|valid|file)"):
+        bpy.ops.volray.import_volume(filepath=str(path))
+    assert scene_state(bpy) == before
+    assert listing(cache) == cache_before
+    assert digest(path) == file_before
+
+
+# ---------------------------------------------------------------------- CT and sizes
+@pytest.mark.parametrize(("name", "size_mm"), [
+    ("engine_ct/engine.nrrd", (256.0, 256.0, 128.0)),  # 256 x 256 x 128 voxels of 1 mm
+    ("abdomen_ct/abdomen_ct.nii.gz", (366.0, 303.0, 336.0)),  # 122 x 101 x 112 voxels of 3 mm
+])
+def test_ct_imports_with_its_physical_size(cache, modules, name, size_mm):
+    import bpy
+
+    obj = import_ok(bpy, data_file(name))
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    expected = np.array(vol.shape_xyz) * np.array(vol.spacing)
+    assert np.allclose(expected, size_mm, rtol=1e-5), "shape x spacing as the README gives it"
+    scale = obj.scale[0]
+    assert scale == pytest.approx(0.01), "data over 20 units (millimetres) comes in at 1 cm per mm"
+    assert np.allclose(world_box_size(modules, obj), expected * scale, rtol=1e-5)
+    # Blender's own bounds cover the box, rounded up to whole 8-voxel blocks.
+    bounds = np.array(obj.bound_box)
+    blender_size = (bounds.max(axis=0) - bounds.min(axis=0)) * scale
+    assert (blender_size >= expected * scale - 1e-4).all()
+    assert (blender_size <= (expected + 8 * np.array(vol.spacing)) * scale + 1e-4).all()
+    assert len(listing(cache)) == 1, "converted once into the cache folder"
+
+
+# ---------------------------------------------------------------------- the cache folder
+def test_new_content_gets_a_new_file_and_same_content_reuses_it(cache, tmp_path):
+    import bpy
+
+    src = tmp_path / "scan.npy"
+    data = np.zeros((12, 12, 12), np.float32)
+    data[3:9, 3:9, 3:9] = 1.0
+    np.save(src, data)
+    first = Path(import_ok(bpy, src)["volray_vdb"])
+    assert first.parent == cache and first.name.startswith("scan-")
+    stamp = digest(first)
+
+    again = Path(import_ok(bpy, src)["volray_vdb"])
+    assert again == first and digest(first) == stamp, "same content: the cached file is reused as it is"
+
+    data[5, 5, 5] = 0.5
+    np.save(src, data)
+    changed = Path(import_ok(bpy, src)["volray_vdb"])
+    assert changed != first, "new content must get a new file name (Blender caches volumes by path)"
+    assert digest(first) == stamp and sorted(listing(cache)) == sorted([first.name, changed.name])
+    assert {str(first), str(changed)} <= {bpy.path.abspath(o.data.filepath) for o in bpy.data.objects}
+
+
+def test_user_vdb_inside_the_cache_folder_is_never_rewritten(cache, tmp_path):
+    import bpy
+
+    src = tmp_path / "cube.npy"
+    np.save(src, np.ones((6, 6, 6), np.float32) * np.arange(6, dtype=np.float32))
+    cached = Path(import_ok(bpy, src)["volray_vdb"])
+    stamp = digest(cached)
+    obj = import_ok(bpy, cached)  # the user picks the converted file itself
+    assert Path(obj["volray_vdb"]) == cached and digest(cached) == stamp
+    assert len(listing(cache)) == 1
+
+
+def test_cache_folder_follows_the_blend_file(blender, clean_scene, tmp_path, modules):
+    import bpy
+
+    objects = modules("blender.volume_objects")
+    prefs = bpy.context.preferences.addons[blender].preferences
+    prefs.cache_dir = ""
+    user = Path(bpy.utils.extension_path_user(objects.PACKAGE, path="cache"))
+    assert objects.cache_dir(bpy.context) == user, "an unsaved file uses the extension's user folder"
+    assert user.is_relative_to(os.environ["BLENDER_USER_RESOURCES"]), "tests keep Blender out of the home folder"
+
+    blend = tmp_path / "project" / "scene.blend"
+    blend.parent.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    assert objects.cache_dir(bpy.context) == blend.parent / "volray_cache"
+    src = tmp_path / "scan.npy"
+    np.save(src, np.ones((8, 8, 8), np.float32))
+    obj = import_ok(bpy, src)
+    assert Path(obj["volray_vdb"]).parent == blend.parent / "volray_cache"
+    assert obj.data.filepath.startswith("//volray_cache/"), "relative, so the folder moves with the .blend"
+
+    prefs.cache_dir = str(tmp_path / "elsewhere")
+    try:
+        assert objects.cache_dir(bpy.context) == tmp_path / "elsewhere"
+    finally:
+        prefs.cache_dir = ""
+
+
+def test_a_volume_object_blender_made_renders_too(cache, modules):
+    """A volume object that did not come through Volray (no custom properties) is read by its active grid."""
+    import bpy
+
+    path = data_file("vdb/smoke_double.vdb")
+    data = bpy.data.volumes.new("plain")
+    data.filepath = str(path)
+    obj = bpy.data.objects.new("plain", data)
+    bpy.context.collection.objects.link(obj)
+    objects = modules("blender.volume_objects")
+    assert objects.is_volray_volume(obj)
+    assert objects.voxels_of(obj).data.shape == (64, 64, 128)
