@@ -87,9 +87,14 @@ def test_source_tree_runs_as_extension(blender: str, clean_scene):
 # The built zip
 
 
+KERNELS_AT_BUILD: set[str] = set()
+
+
 @pytest.fixture(scope="module")
 def linux_zip(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("dist")
+    # Listed before the build: the tree may change while the suite runs (others editing).
+    KERNELS_AT_BUILD.update(f"kernels/{p.name}" for p in (ROOT / "kernels").glob("*.cl"))
     try:
         (zip_path,) = build_extension.build([PLATFORM], out, frozen=True)
     except build_extension.DownloadError as exc:
@@ -105,9 +110,9 @@ def test_zip_contents(linux_zip: Path):
     assert top <= SHIPPED, f"unexpected files in the zip: {sorted(top - SHIPPED)}"
     assert "__init__.py" in names and "addon/__init__.py" in names
     assert "addon/core/__init__.py" in names
-    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
-    kernels = {f"kernels/{p.name}" for p in (ROOT / "kernels").glob("*.cl")}
-    assert kernels and kernels <= set(names), sorted(kernels - set(names))
+    # The staging tree plants canaries (a .pyc, a dot-folder, a test file): all must stay out.
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc") or "canary" in n]
+    assert KERNELS_AT_BUILD and KERNELS_AT_BUILD <= set(names), sorted(KERNELS_AT_BUILD - set(names))
     wheels = [n for n in names if n.startswith("wheels/")]
     for py in ("cp311", "cp313"):
         for project in ("pyopencl", "siphash24"):
