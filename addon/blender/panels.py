@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..core.settings import VARIANTS
+from ..core.settings import CHOICES
 from .results_store import table_rows, tvs_rbdv_ratios
 from .volume_objects import is_volray_volume
 
@@ -108,7 +108,7 @@ class VOLRAY_PT_render_settings(bpy.types.Panel):
 
         layout.label(text="Variants")
         grid_flow = layout.grid_flow(columns=3, align=True)
-        for variant in VARIANTS:
+        for variant in CHOICES:
             grid_flow.prop(props, f"use_{variant.lower()}", toggle=True)
 
         col = layout.column(align=True)

@@ -17,7 +17,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.settings import VARIANTS
+from ..core.settings import CHOICES
 from ..core.transfer import PRESETS
 
 PRESET_ITEMS = [("auto", "Auto", "Pick a preset from the volume's values (CT window for Hounsfield units)")] + [
@@ -83,14 +83,14 @@ class VolraySettings(bpy.types.PropertyGroup):
     evic_volume: StringProperty(name="EVIC Volume", default="")
 
 
-for _variant in VARIANTS:  # one checkbox per variant; BVR and FAST on by default
+for _variant in CHOICES:  # one checkbox per variant (and AUTO); BVR and FAST on by default
     VolraySettings.__annotations__[f"use_{_variant.lower()}"] = BoolProperty(
         name=_variant, default=_variant in ("BVR", "FAST"), description=f"Run the {_variant} variant")
 
 
 def chosen_variants(settings: VolraySettings) -> list[str]:
     """The variants whose checkboxes are on, in table order."""
-    return [v for v in VARIANTS if getattr(settings, f"use_{v.lower()}")]
+    return [v for v in CHOICES if getattr(settings, f"use_{v.lower()}")]
 
 
 class VolrayRun(bpy.types.PropertyGroup):

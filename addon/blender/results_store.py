@@ -76,9 +76,9 @@ def mark_incomplete(context, note: str) -> None:
 
 def table_rows(table) -> list[tuple[int, object]]:
     """``(index, row)`` pairs in the thesis's layout: grouped by volume, variants in table order."""
-    from ..core.settings import VARIANTS
+    from ..core.settings import CHOICES
 
-    order = {v: i for i, v in enumerate(VARIANTS)}
+    order = {v: i for i, v in enumerate(CHOICES)}
     volumes: dict[str, int] = {}
     for run in table.runs:
         volumes.setdefault(run.volume, len(volumes))  # volumes in the order they were first measured

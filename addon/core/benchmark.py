@@ -173,6 +173,8 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
                                                       "rays_terminated", "rays_launched")},
                    "storage": result.storage["type"], "build_options": result.build_options,
                    "rect": list(result.rect)}
+            if result.auto is not None:
+                row["auto"] = result.auto
             if reference is not None:
                 err = image_error(result.image, reference)
                 row.update(rmse=err["rmse"], max_abs_error=err["max_abs_error"],

@@ -11,8 +11,14 @@ from dataclasses import asdict, dataclass, replace
 
 from .errors import SettingsError
 
-#: The thesis's variants, plus FAST (ERT + ESS + RBDV), in table order.
+#: The thesis's variants, plus FAST (ERT + ESS + RBDV), in table order: one kernel each.
 VARIANTS: tuple[str, ...] = ("BVR", "ERT", "ESS", "TVS", "RBDV", "FAST")
+
+#: Picks one of VARIANTS and its brick size from what it measures of the scene (see auto.py).
+AUTO = "AUTO"
+
+#: Everything a user may ask for, in table order.
+CHOICES: tuple[str, ...] = (*VARIANTS, AUTO)
 
 #: Largest number of samples one ray may take; beyond it the step is too small
 #: for the volume and the render is refused before it starts.
@@ -98,20 +104,23 @@ class RenderSettings:
 
 
 def check_variant(name: str) -> str:
-    """Upper-case variant name, or :class:`SettingsError` listing the choices."""
+    """Upper-case variant name (one of :data:`CHOICES`), or :class:`SettingsError` listing them."""
     upper = str(name).upper()
-    if upper not in VARIANTS:
-        raise SettingsError(f"unknown variant {name!r}; choose from {', '.join(VARIANTS)} or 'all'")
+    if upper not in CHOICES:
+        raise SettingsError(f"unknown variant {name!r}; choose from {', '.join(CHOICES)} or 'all'")
     return upper
 
 
 def parse_variants(spec: str | list[str] | tuple[str, ...]) -> list[str]:
-    """Variants from ``'all'``, ``'BVR,ERT'`` or a list, de-duplicated in table order."""
+    """Variants from ``'all'``, ``'BVR,ERT'`` or a list, de-duplicated in table order.
+
+    ``all`` means the six kernels; AUTO joins only when named.
+    """
     parts = [spec] if isinstance(spec, str) else list(spec)
     items = [item for part in parts for item in str(part).replace(",", " ").split()]
     if not items:
-        raise SettingsError("no variant given; choose from " + ", ".join(VARIANTS) + " or 'all'")
-    if any(str(i).lower() == "all" for i in items):
-        return list(VARIANTS)
-    chosen = {check_variant(i) for i in items}
-    return [v for v in VARIANTS if v in chosen]
+        raise SettingsError("no variant given; choose from " + ", ".join(CHOICES) + " or 'all'")
+    chosen = set()
+    for item in items:
+        chosen |= set(VARIANTS) if item.lower() == "all" else {check_variant(item)}
+    return [v for v in CHOICES if v in chosen]

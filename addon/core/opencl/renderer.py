@@ -18,7 +18,8 @@ import numpy as np
 from ..bricks import brick_ranges, visible_bricks
 from ..camera import Camera, box_footprint
 from ..errors import DeviceError, SettingsError
-from ..settings import RenderSettings, check_variant
+from .. import auto
+from ..settings import AUTO, RenderSettings, check_variant
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
 from .devices import describe, import_pyopencl
@@ -56,6 +57,7 @@ class RenderResult:
     storage: dict
     rect: tuple[int, int, int, int]
     notes: list[str] = field(default_factory=list)
+    auto: dict | None = None  # AUTO's choice, measurements and reasons
 
 
 def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float]:
@@ -122,6 +124,8 @@ class Renderer:
         self._visible: dict[tuple, object] = {}
         self._outputs: dict[tuple, tuple] = {}
         self.uploads = 0  # volume uploads, so tests can assert reuse
+        self.range_builds = 0  # brick min/max tables built
+        self.visibility_builds = 0  # brick visibility tables derived from a transfer function
 
     # ------------------------------------------------------------ device data
     def _volume_buffer(self, volume: Volume):
@@ -164,16 +168,24 @@ class Renderer:
             self._table[key] = buf
         return buf, key
 
-    def _brick_buffer(self, volume: Volume, brick: int, table: np.ndarray, table_key: str):
+    def brick_ranges(self, volume: Volume, brick: int) -> np.ndarray:
+        """The brick min/max table of the uploaded volume: built once per brick size."""
         rkey = (_content_key(volume), brick)
         ranges = self._ranges.get(rkey)
         if ranges is None:
             ranges = brick_ranges(volume, brick)
             self._ranges[rkey] = ranges
+            self.range_builds += 1
+        return ranges
+
+    def _brick_buffer(self, volume: Volume, brick: int, table: np.ndarray, table_key: str):
+        rkey = (_content_key(volume), brick)
+        ranges = self.brick_ranges(volume, brick)
         vkey = (rkey, table_key)
         entry = self._visible.get(vkey)
         if entry is None:
             visible = visible_bricks(ranges, table)
+            self.visibility_builds += 1
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
                                  hostbuf=np.ascontiguousarray(visible))
             entry = (buf, visible)
@@ -206,6 +218,11 @@ class Renderer:
         t_start = time.perf_counter()
         table = tf.step_table(volume.value_range, settings.step / tf.unit_step)
         basis = camera.basis(settings.width, settings.height)
+        choice = None
+        if variant == AUTO:
+            self._volume_buffer(volume)  # AUTO's brick tables belong to the uploaded volume
+            choice = auto.choose(volume, table, basis, lambda brick: self.brick_ranges(volume, brick))
+            settings = settings.with_(brick=choice.brick)
         dt = settings.step * volume.min_spacing
         diagonal = float(np.linalg.norm(volume.extent))
         if diagonal / dt > settings.max_steps:
@@ -234,7 +251,7 @@ class Renderer:
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
                    "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value")}
-        built = self.programs.get(self.context, SOURCES[variant], defines)
+        built = self.programs.get(self.context, SOURCES[choice.variant if choice else variant], defines)
         kernel = built.kernel
         image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
         counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
@@ -262,7 +279,7 @@ class Renderer:
                     "bricks_total": int(visible.size)}
         return RenderResult(image=image, variant=variant, counters=counters, kernel_s=kernel_s, wall_s=wall_s,
                             device=self.info["name"], build_options=list(built.options), storage=storage,
-                            rect=(x0, y0, rw, rh))
+                            rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None)
 
     def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
         """The rect rounded up to whole work-groups (OpenCL 1.2 needs uniform groups;

@@ -1,0 +1,154 @@
+"""AUTO: the variant and brick size a scene needs, from what it measures of that scene.
+
+The user should not have to know which optimisation fits their volume.  AUTO
+measures three things, all cheap next to a render, and records them with its
+reasons in the results:
+
+* **occupancy**: the fraction of bricks *in view* (inside the camera's
+  frustum) that are visible under the transfer function, for bricks of 8 and
+  16 voxels.  Few visible bricks means empty space skipping pays.
+* **transparent fraction**: the fraction of finite voxels whose value
+  classifies to zero opacity.  Many transparent samples inside visible bricks
+  means transparent voxel skipping pays.
+* **opacity**: the mean per-step opacity of the non-transparent voxels; the
+  higher it is, the sooner rays saturate and early termination stops them.
+
+Rules: if any skipping can pay (occupancy below 95% or more than 5%
+transparent voxels) AUTO renders FAST (ERT + ESS + RBDV), else ERT, which has
+no per-sample brick lookup or branch to pay for.  It takes 16-voxel bricks
+when they keep the occupancy within 5 points of 8-voxel bricks (half the
+jumps for nearly the same skipping), else 8.  ERT uses the user's threshold,
+so AUTO's image is within ERT's bound of BVR's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bricks import visible_bricks
+from .camera import RayBasis
+from .volume import Volume
+
+#: Skipping pays below this occupancy of visible bricks in view ...
+OCCUPANCY_LIMIT = 0.95
+#: ... or above this fraction of transparent voxels.
+TRANSPARENT_LIMIT = 0.05
+#: Coarse bricks are taken while their occupancy is within this of the fine ones'.
+COARSE_SLACK = 0.05
+BRICK_CHOICES = (8, 16)
+
+
+@dataclass
+class AutoChoice:
+    """What AUTO picked, what it measured and why."""
+
+    variant: str
+    brick: int
+    measured: dict
+    reasons: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"variant": self.variant, "brick": self.brick, "measured": self.measured, "reasons": self.reasons}
+
+
+def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tuple[int, int, int]) -> np.ndarray:
+    """Bricks whose box can appear in the image: outside the frustum, no ray reaches them.
+
+    Projects every brick's eight corners with the rays' own basis; a brick
+    with a corner behind a perspective eye is kept (conservative).
+
+    Returns
+    -------
+    numpy.ndarray
+        bool array of ``grid_shape`` (z, y, x).
+    """
+    bz, by, bx = grid_shape
+    spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
+    edges = [np.minimum(np.arange(n + 1) * brick, size) - 0.5 for n, size in zip((bx, by, bz), volume.shape_xyz)]
+    lo = np.stack(np.meshgrid(edges[0][:-1], edges[1][:-1], edges[2][:-1], indexing="ij"), -1)
+    hi = np.stack(np.meshgrid(edges[0][1:], edges[1][1:], edges[2][1:], indexing="ij"), -1)
+    corners = np.stack([np.where(np.array(bits, bool), hi, lo) for bits in np.ndindex(2, 2, 2)], axis=-2)
+    world = corners * spacing + origin  # (bx, by, bz, 8, 3)
+    rel = world - basis.eye
+    u = rel @ basis.right / (basis.right @ basis.right)
+    v = rel @ basis.up / (basis.up @ basis.up)
+    behind = np.zeros(u.shape[:-1], bool)
+    if not basis.orthographic:
+        depth = rel @ basis.forward
+        behind = (depth <= 0).any(axis=-1)
+        depth = np.where(depth > 0, depth, 1.0)
+        u, v = u / depth, v / depth
+    inside = (u.max(-1) >= -1) & (u.min(-1) <= 1) & (v.max(-1) >= -1) & (v.min(-1) <= 1)
+    return (inside | behind).transpose(2, 1, 0)
+
+
+def choose(volume: Volume, table: np.ndarray, basis: RayBasis, ranges_for) -> AutoChoice:
+    """Pick the variant and brick size for one render.
+
+    Parameters
+    ----------
+    volume : Volume
+        The volume.
+    table : numpy.ndarray
+        The step table the render will use.
+    basis : RayBasis
+        The render's rays.
+    ranges_for : callable
+        ``ranges_for(brick)`` gives the brick min/max table (cached by the renderer).
+    """
+    measured: dict = {}
+    for brick in BRICK_CHOICES:
+        ranges = ranges_for(brick)
+        visible = visible_bricks(ranges, table).astype(bool)
+        in_view = bricks_in_view(basis, volume, brick, visible.shape)
+        seen = int(in_view.sum())
+        measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
+        measured[f"bricks_in_view_{brick}"] = seen
+        measured[f"bricks_total_{brick}"] = int(visible.size)
+    transparent, opacity = _value_statistics(volume, table)
+    measured["transparent_fraction"] = transparent
+    measured["mean_opacity"] = opacity
+    reasons = []
+    occ8, occ16 = measured["occupancy_8"], measured["occupancy_16"]
+    if occ8 < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
+        variant = "FAST"
+        if occ8 < OCCUPANCY_LIMIT:
+            reasons.append(f"{occ8:.0%} of the bricks in view are visible: empty space skipping pays")
+        if transparent > TRANSPARENT_LIMIT:
+            reasons.append(f"{transparent:.0%} of the voxels are transparent: transparent voxel skipping pays")
+    else:
+        variant = "ERT"
+        reasons.append(f"{occ8:.0%} of the bricks in view are visible and {transparent:.0%} of the voxels "
+                       "transparent: nothing to skip, so no brick lookups or branches")
+    brick = 16 if occ16 <= occ8 + COARSE_SLACK else 8
+    if variant == "FAST":
+        reasons.append(f"bricks of {brick}: occupancy {occ16:.0%} with 16 against {occ8:.0%} with 8")
+    reasons.append(f"early termination on: mean opacity per step {opacity:.3f} of the non-transparent voxels")
+    return AutoChoice(variant=variant, brick=brick, measured=measured, reasons=reasons)
+
+
+def _value_statistics(volume: Volume, table: np.ndarray) -> tuple[float, float]:
+    """Fraction of finite voxels classified transparent, and mean opacity of the others.
+
+    From a histogram with one bin per table entry, so the cost is one pass
+    over the voxels and nothing per render beyond it.
+    """
+    size = len(table)
+    values = volume.data
+    step = max(1, int(round((values.size / 4e6) ** (1 / 3))))  # a 4-million-voxel subsample is plenty
+    sample = values[::step, ::step, ::step]
+    lo, hi = volume.value_range
+    scale = 1.0 / (hi - lo) if hi > lo else 0.0
+    unit = np.clip((sample.astype(np.float64) - lo) * scale, 0.0, 1.0)
+    unit = unit[np.isfinite(unit)]
+    if unit.size == 0:
+        return 1.0, 0.0
+    counts = np.bincount(np.rint(unit * (size - 1)).astype(np.int64), minlength=size)
+    tau = table[:, 3].astype(np.float64)
+    clear = tau <= 0
+    transparent = float(counts[clear].sum() / counts.sum())
+    dense = counts[~clear].sum()
+    opacity = float((counts[~clear] * -np.expm1(-tau[~clear])).sum() / dense) if dense else 0.0
+    return transparent, opacity
