@@ -5,6 +5,7 @@
 #   make test       the suite on .venv, without tests marked perf or heavy
 #   make test-all   make test, then the same suite on .venv313 (what CI runs, via .ci/run)
 #   make extension  download the bundled wheels and build dist/volray-<version>-<platform>.zip
+#   make test-heavy the tests marked heavy (docs/robustness.md)
 #   make lint | demo | clean | distclean
 #
 # Each environment is (re)made only when its requirements files change (a stamp file inside it).
@@ -22,7 +23,7 @@ PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
 
 REQS_COMMON := requirements-extension.txt requirements-dev.txt
 
-.PHONY: setup setup-313 test test-313 test-all lint demo extension clean distclean
+.PHONY: setup setup-313 test test-313 test-all test-heavy lint demo extension clean distclean
 
 setup: $(VENV)/.volray-setup
 setup-313: $(VENV313)/.volray-setup
@@ -53,6 +54,10 @@ test-313: setup-313
 	$(PY313) -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
 
 test-all: test test-313
+
+# The slow or memory-hungry cases (4096^2 image, 200-render soak...): docs/robustness.md lists them.
+test-heavy: setup
+	$(PY) -m pytest -m heavy $(PYTEST_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check .

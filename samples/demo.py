@@ -44,8 +44,8 @@ def start_blender(out: Path):
     """bpy with Volray enabled from this source tree, as an installed extension would be."""
     if "bpy" not in sys.modules:  # the bpy module: keep its preferences out of the user's home
         os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="volray-demo-user-"))
-    import bpy  # first: addon_utils is one of Blender's own modules, importable only after bpy
     import addon_utils
+    import bpy  # first: addon_utils is one of Blender's own modules, importable only after bpy
 
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from addon.core.errors import VolrayError  # noqa: E402
+from addon.core.errors import VolrayError
 
 
 def script_args(argv: list[str]) -> list[str]:

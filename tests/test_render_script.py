@@ -20,7 +20,7 @@ VOLUME_KEYS = {"name", "shape", "spacing", "value_range", "evic"}
 
 def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "samples" / "render.py"), *args], capture_output=True,
-                          text=True, timeout=600, cwd=ROOT)
+                          text=True, timeout=600, cwd=ROOT, check=False)
 
 
 def check_results(path: Path, volumes: int, variants: set[str]) -> dict:

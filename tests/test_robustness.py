@@ -245,7 +245,7 @@ def test_4096_square_image(renderer):
 # ---------------------------------------------------------------- ESS, ERT, bricks at their limits
 def test_ess_when_opacity_starts_inside_a_brick_range(renderer):
     # Values ramp through 0.3 where the opacity begins: bricks straddle the edge of the transfer function.
-    z, y, x = np.mgrid[:32, :32, :32].astype(np.float32)
+    x = np.mgrid[:32, :32, :32][2].astype(np.float32)
     volume = Volume(x / 31.0, value_range=(0.0, 1.0), name="ramp")
     tf = TransferFunction(points=((0.0, 0, 0, 0, 0), (0.3, 0, 0, 0, 0), (0.3001, 1, 1, 1, 0.5), (1.0, 1, 1, 1, 0.5)))
     camera = Camera.orbit_volume(volume, 90.0, 10.0)

@@ -137,7 +137,7 @@ def _value_statistics(volume: Volume, table: np.ndarray) -> tuple[float, float]:
     """
     size = len(table)
     values = volume.data
-    step = max(1, int(round((values.size / 4e6) ** (1 / 3))))  # a 4-million-voxel subsample is plenty
+    step = max(1, round((values.size / 4e6) ** (1 / 3)))  # a 4-million-voxel subsample is plenty
     sample = values[::step, ::step, ::step]
     lo, hi = volume.value_range
     scale = 1.0 / (hi - lo) if hi > lo else 0.0

@@ -163,7 +163,7 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
             par_s, par_wall, result, _ = _timed(parallel, volume, tf, cam, settings, variant, config)
             seq_s = seq_wall = None
             if sequential is not None:
-                seq_s, seq_wall, seq_result, cpu = _timed(sequential, volume, tf, cam, settings, variant, config)
+                seq_s, seq_wall, _, cpu = _timed(sequential, volume, tf, cam, settings, variant, config)
                 seq_cpu.append(cpu)
             row = {"volume": volume.name, "variant": variant, "sequential_s": seq_s, "parallel_s": par_s,
                    "speedup": (seq_s / par_s) if seq_s and par_s else None,

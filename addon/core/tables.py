@@ -81,8 +81,8 @@ def table2_markdown(results: dict) -> str:
 
 def error_markdown(results: dict) -> str:
     """Error against the float64 reference and counters per run."""
-    lines = ["| volume | variant | par s | RMSE | max error | PSNR dB | taken | shaded | bricks skipped | "
-             "rays stopped |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    head = "| volume | variant | par s | RMSE | max error | PSNR dB | taken | shaded | bricks skipped | rays stopped |"
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results["runs"]:
         lines.append(f"| {r['volume']} | {r['variant']} | {_fmt(r['parallel_s'], 4)} | {_fmt(r['rmse'], 6)} | "
                      f"{_fmt(r['max_abs_error'], 6)} | {_fmt(r['psnr_db'], 1)} | {r['samples_taken']} | "

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import auto
 from ..bricks import brick_ranges, visible_bricks
 from ..camera import Camera, box_footprint
 from ..errors import DeviceError, SettingsError
-from .. import auto
 from ..settings import AUTO, RenderSettings, check_variant
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
