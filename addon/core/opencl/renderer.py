@@ -102,15 +102,22 @@ class Renderer:
         one-compute-unit sub-device).
     local_size : tuple of int, optional
         Work-group shape for parallel launches; ``None`` lets the driver pick.
+    footprint : bool
+        Launch rays only over the screen rectangle of the volume's box (off:
+        every pixel, to measure what the rectangle saves).
+    compact_storage : bool
+        Keep integer volumes in their smallest exact type (off: normalised float32).
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
-                 programs: ProgramCache = PROGRAMS) -> None:
+                 programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
         self.sequential = sequential
         self.local_size = (1, 1) if sequential else local_size
+        self.footprint = footprint
+        self.compact_storage = compact_storage
         self.programs = programs
         try:
             self.context = cl.Context([device])
@@ -137,7 +144,8 @@ class Renderer:
         if voxels >= 2**31:
             raise DeviceError(f"volume '{volume.name}' has {voxels} voxels; the kernels index at most 2^31-1: "
                               "downsample or crop it on import")
-        array, cl_type, scale, offset = choose_storage(volume)
+        array, cl_type, scale, offset = choose_storage(volume) if self.compact_storage else (
+            volume.normalized(), "float", 1.0, 0.0)
         limit = int(self.device.max_mem_alloc_size)
         if array.nbytes > limit:
             raise DeviceError(
@@ -231,7 +239,8 @@ class Renderer:
         vol_buf, storage, scale, offset = self._volume_buffer(volume)
         lut_buf, table_key = self._table_buffer(table)
         (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key)
-        x0, y0, rw, rh = box_footprint(basis, volume.box_min, volume.box_max)
+        x0, y0, rw, rh = (box_footprint(basis, volume.box_min, volume.box_max) if self.footprint
+                          else (0, 0, settings.width, settings.height))
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
 
         params = np.zeros((), dtype=PARAMS_DTYPE)
