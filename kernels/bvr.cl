@@ -1,18 +1,21 @@
 /* BVR: basic volume rendering. Every sample inside the box is sampled,
  * classified, shaded and composited; nothing is skipped. */
-#include "volray.h"
+#include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
-    RAY_PROLOGUE
-    for (int i = 0; i < n; ++i) {
-        float3 p = o_idx + (t0 + (i + 0.5f) * dt) * d_idx;
-        float s = sample_volume(vol, P, p);
-        float4 c = classify(lut, s);
-        count.x++;
-        float4 w = shade(vol, P, p, c, light);
-        count.y++;
-        composite(&acc, w, c.w);
+    PACKET_PROLOGUE
+    vi live = MASK(i < k.n);
+    while (any_lane(live)) {
+        PACKET_POINTS
+        vf s = sample_packet(vol, P, x, y, z);
+        Colour c = classify_packet(lut, s);
+        taken += COUNT(live);
+        Weight w = shade_packet(vol, P, x, y, z, c, &k);
+        shaded += COUNT(live);
+        composite_packet(&acc, w, c.tau, live);
+        i = live ? i + 1 : i;
+        live = MASK(i < k.n);
     }
-    write_pixel(P, out, counters, gx, gy, acc, count);
+    PACKET_EPILOGUE
 }

@@ -1,26 +1,31 @@
 /* ESS: BVR that jumps over bricks whose value range is invisible under the
  * transfer function (visible[] is derived on the host from min/max per brick). */
-#include "volray.h"
+#include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
-    RAY_PROLOGUE
-    int i = 0;
-    while (i < n) {
-        float3 p = o_idx + (t0 + (i + 0.5f) * dt) * d_idx;
-        int3 b;
-        if (!visible[brick_at(P, p, &b)]) {
-            i = skip_brick(P, b, o_idx, d_idx, t0, i);
-            count.z++;
-            continue;
+    PACKET_PROLOGUE
+    vi live = MASK(i < k.n);
+    while (any_lane(live)) {
+        PACKET_POINTS
+        vi bx, by, bz;
+        vi seen = brick_packet(P, visible, x, y, z, &bx, &by, &bz);
+        vi skip = live & MASK(seen == 0);
+        if (any_lane(skip)) {
+            i = skip_packet(P, &k, bx, by, bz, i, skip);
+            skipped += COUNT(skip);
         }
-        float s = sample_volume(vol, P, p);
-        float4 c = classify(lut, s);
-        count.x++;
-        float4 w = shade(vol, P, p, c, light);
-        count.y++;
-        composite(&acc, w, c.w);
-        ++i;
+        vi work = live & ~skip;
+        if (any_lane(work)) {
+            vf s = sample_packet(vol, P, x, y, z);
+            Colour c = classify_packet(lut, s);
+            taken += COUNT(work);
+            Weight w = shade_packet(vol, P, x, y, z, c, &k);
+            shaded += COUNT(work);
+            composite_packet(&acc, w, c.tau, work);
+            i = work ? i + 1 : i;
+        }
+        live = MASK(i < k.n);
     }
-    write_pixel(P, out, counters, gx, gy, acc, count);
+    PACKET_EPILOGUE
 }

@@ -1,36 +1,41 @@
 /* FAST: ERT + ESS + RBDV together, the variant users pick: jump invisible
  * bricks, skip shading of transparent samples with compositing factored out
  * of the branch, and stop once the ray is opaque enough. */
-#include "volray.h"
+#include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
-    RAY_PROLOGUE
-    int i = 0;
-    while (i < n) {
-        float3 p = o_idx + (t0 + (i + 0.5f) * dt) * d_idx;
-        int3 b;
-        if (!visible[brick_at(P, p, &b)]) {
-            i = skip_brick(P, b, o_idx, d_idx, t0, i);
-            count.z++;
-            continue;
+    PACKET_PROLOGUE
+    vi live = MASK(i < k.n);
+    while (any_lane(live)) {
+        PACKET_POINTS
+        vi bx, by, bz;
+        vi seen = brick_packet(P, visible, x, y, z, &bx, &by, &bz);
+        vi skip = live & MASK(seen == 0);
+        if (any_lane(skip)) {
+            i = skip_packet(P, &k, bx, by, bz, i, skip);
+            skipped += COUNT(skip);
         }
-        float s = sample_volume(vol, P, p);
-        float4 c = classify(lut, s);
-        count.x++;
-        float4 w;
-        if (VISIBLE(s, c)) {
-            w = shade(vol, P, p, c, light);
-            count.y++;
-        } else {
-            w = (float4)(0.0f);
+        vi work = live & ~skip;
+        if (any_lane(work)) {
+            vf s = sample_packet(vol, P, x, y, z);
+            Colour c = classify_packet(lut, s);
+            taken += COUNT(work);
+            vi lit = work & MASK(VISIBLE_P(s, c));
+            Weight w;
+            if (any_lane(lit)) {
+                w = keep_weight(shade_packet(vol, P, x, y, z, c, &k), lit);
+                shaded += COUNT(lit);
+            } else {
+                w = no_weight();
+            }
+            composite_packet(&acc, w, c.tau, work);
+            i = work ? i + 1 : i;
+            vi stop = work & MASK(acc.depth > P->misc.y);
+            stopped += COUNT(stop & MASK(i < k.n));
+            live = live & ~stop;
         }
-        composite(&acc, w, c.w);
-        ++i;
-        if (acc.depth > P->misc.y) {
-            count.w = i < n;
-            break;
-        }
+        live = live & MASK(i < k.n);
     }
-    write_pixel(P, out, counters, gx, gy, acc, count);
+    PACKET_EPILOGUE
 }

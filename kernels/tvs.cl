@@ -1,24 +1,29 @@
 /* TVS: transparent voxel skipping, as the thesis's Figure 9a writes it:
  * a transparent sample skips shading, and each branch composites. */
-#include "volray.h"
+#include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
-    RAY_PROLOGUE
-    for (int i = 0; i < n; ++i) {
-        float3 p = o_idx + (t0 + (i + 0.5f) * dt) * d_idx;
-        float s = sample_volume(vol, P, p);
-        float4 c = classify(lut, s);
-        count.x++;
-        float4 w;
-        if (VISIBLE(s, c)) {
-            w = shade(vol, P, p, c, light);
-            count.y++;
-            composite(&acc, w, c.w);
-        } else {
-            w = (float4)(0.0f);
-            composite(&acc, w, c.w);
+    PACKET_PROLOGUE
+    vi live = MASK(i < k.n);
+    while (any_lane(live)) {
+        PACKET_POINTS
+        vf s = sample_packet(vol, P, x, y, z);
+        Colour c = classify_packet(lut, s);
+        taken += COUNT(live);
+        vi lit = live & MASK(VISIBLE_P(s, c));
+        Weight w;
+        if (any_lane(lit)) {
+            w = shade_packet(vol, P, x, y, z, c, &k);
+            shaded += COUNT(lit);
+            composite_packet(&acc, w, c.tau, lit);
         }
+        if (any_lane(live & ~lit)) {
+            w = no_weight();
+            composite_packet(&acc, w, c.tau, live & ~lit);
+        }
+        i = live ? i + 1 : i;
+        live = MASK(i < k.n);
     }
-    write_pixel(P, out, counters, gx, gy, acc, count);
+    PACKET_EPILOGUE
 }

@@ -1,14 +1,21 @@
 /* Shared steps of Volray's ray casters (see docs/model.md for the contract).
  *
- * Every variant file includes this header and differs only in its sample loop,
- * so `diff tvs.cl rbdv.cl` shows exactly the branch distribution.
+ * Every variant file includes lanes.h (packets of rays built on these
+ * one-ray steps) and differs only in its sample loop, so
+ * `diff tvs.cl rbdv.cl` shows exactly the branch distribution.
  *
  * Build options (set by addon/core/opencl/programs.py, recorded in results):
  *   -DVOXEL_T=float|uchar|ushort|short  storage type of the volume on the device
  *   -DVOXEL_FLOAT=0|1                   1: values are already normalised (NaN kept)
  *   -DLUT_SIZE=1024                     entries of the (r, g, b, tau) table
  *   -DTVS_TEST_VALUE=0|1                1: the thesis's literal `sample > 0` test
+ *   -DLANES=1|4|8                       rays per work-item (lanes.h)
  */
+/* No fused multiply-adds: a packet and a single ray then round identically,
+ * so the 1-lane sequential baseline and the 8-lane parallel build give the
+ * same image (contraction alone moved pixels by 1e-4 at cell boundaries). */
+#pragma OPENCL FP_CONTRACT OFF
+
 #ifndef VOLRAY_H
 #define VOLRAY_H
 
@@ -246,21 +253,6 @@ VR_INLINE void write_pixel(const Params *P, __global float4 *out, __global int4 
     out[py * P->image.x + px] = (float4)(a.colour, -expm1(-a.depth));
     counters[gy * P->rect.x + gx] = count;
 }
-
-/* Common prologue of every variant's kernel: one work-item per pixel of the rect. */
-#define RAY_PROLOGUE                                                           \
-    const Params PP = P_in;                                                    \
-    const Params *P = &PP;                                                     \
-    int gx = get_global_id(0), gy = get_global_id(1);                          \
-    if (gx >= P->rect.x || gy >= P->rect.y) return;                            \
-    float3 o, d, o_idx, d_idx;                                                 \
-    float t0;                                                                  \
-    int n = cast_ray(P, P->image.z + gx, P->image.w + gy, &o, &d, &t0);        \
-    to_index(P, o, d, &o_idx, &d_idx);                                         \
-    float3 light = -d;                                                         \
-    float dt = P->origin.w;                                                    \
-    Accum acc = accum_init();                                                  \
-    int4 count = (int4)(0);
 
 #define KERNEL_ARGS                                                            \
     __global const VOXEL_T *vol, __global const float4 *lut, const Params P_in, \

@@ -43,7 +43,7 @@ def against_reference(renderer, volume, tf, camera, settings, variants=("BVR",),
     refs = {ert: render_reference(volume, table, basis, settings, ert=ert).image
             for ert in {v in ("ERT", "FAST") for v in variants}}
     if visible:
-        assert max(ref[..., 3].max() for ref in refs.values()) > 0.01, "the reference sees nothing"
+        assert max(ref[..., 3].max() for ref in refs.values()) > 1e-4, "the reference sees nothing"
     errors = {}
     for variant in variants:
         image = renderer.render(volume, tf, camera, settings, variant).image

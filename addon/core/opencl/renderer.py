@@ -60,6 +60,15 @@ class RenderResult:
     auto: dict | None = None  # AUTO's choice, measurements and reasons
 
 
+def default_lanes(device) -> int:
+    """Rays per work-item: 8 on CPUs (an AVX register of floats), 1 on GPUs, whose
+    hardware already runs work-items in warps."""
+    cl = import_pyopencl()
+    if int(device.type) & int(cl.device_type.CPU):
+        return 8
+    return 1
+
+
 def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float]:
     """The array the device holds, its OpenCL type, and the scale/offset to 0..1.
 
@@ -107,15 +116,21 @@ class Renderer:
         every pixel, to measure what the rectangle saves).
     compact_storage : bool
         Keep integer volumes in their smallest exact type (off: normalised float32).
+    lanes : int, optional
+        Rays per work-item (1, 4 or 8); default :func:`default_lanes`, and 1 when sequential.
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
-                 programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True) -> None:
+                 programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True,
+                 lanes: int | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
         self.sequential = sequential
         self.local_size = (1, 1) if sequential else local_size
+        # The sequential baseline marches one ray per work-item; the parallel
+        # build packs LANES rays into the CPU's (or a GPU warp's) vector lanes.
+        self.lanes = 1 if sequential else (lanes or default_lanes(device))
         self.footprint = footprint
         self.compact_storage = compact_storage
         self.programs = programs
@@ -259,7 +274,7 @@ class Renderer:
         params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
-                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value")}
+                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes}
         built = self.programs.get(self.context, SOURCES[choice.variant if choice else variant], defines)
         kernel = built.kernel
         image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
@@ -291,8 +306,9 @@ class Renderer:
                             rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None)
 
     def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
-        """The rect rounded up to whole work-groups (OpenCL 1.2 needs uniform groups;
-        the kernel returns early outside the rect)."""
+        """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole
+        work-groups (OpenCL 1.2 needs uniform groups; the kernel returns early outside the rect)."""
+        rw = -(-rw // self.lanes)
         if self.local_size is None:
             return rw, rh
         lx, ly = self.local_size

@@ -1,0 +1,282 @@
+/* Packets of LANES rays per work-item: the CPU's vector lanes used as a GPU uses its warps.
+ *
+ * PoCL does not vectorise these kernels across work-items (the per-ray sample
+ * loop has a data-dependent trip count, and its builtins are out-of-line
+ * calls), so each work-item marches LANES adjacent pixels together in
+ * floatLANES registers.  A lane whose ray is done, or whose branch is not
+ * taken, is masked, exactly like a diverged GPU thread: the packet pays for
+ * both sides of a divergent branch.  -DLANES=1 builds the same source for one
+ * ray per work-item, the sequential baseline.
+ *
+ * Masks are the results of comparisons (vectors: -1 true; scalars: 1) and are
+ * only ever used as the condition of ?:, so both widths behave alike.
+ */
+#ifndef LANES_H
+#define LANES_H
+
+#include "volray.h"
+
+#ifndef LANES
+#define LANES 8
+#endif
+
+#if LANES == 1
+typedef float vf;
+typedef int vi;
+#define TO_VI(x) ((int)(x))
+#define TO_VF(x) ((float)(x))
+#elif LANES == 4
+typedef float4 vf;
+typedef int4 vi;
+#define TO_VI(x) __builtin_convertvector((x), int4)
+#define TO_VF(x) __builtin_convertvector((x), float4)
+#elif LANES == 8
+typedef float8 vf;
+typedef int8 vi;
+#define TO_VI(x) __builtin_convertvector((x), int8)
+#define TO_VF(x) __builtin_convertvector((x), float8)
+#else
+#error "LANES must be 1, 4 or 8 (16 crashed PoCL 3.0 at run time)"
+#endif
+
+/* Lane-wise access through unions: plain loads and stores that the compiler
+ * keeps in registers, no vload/vstore calls. */
+typedef union { vf v; float a[LANES]; } uvf;
+typedef union { vi v; int a[LANES]; } uvi;
+
+/* Masks are -1 (true) or 0 in every lane, so &, | and ~ combine them and
+ * ?: reads them, at any width (a scalar comparison gives 1: negate it). */
+#if LANES == 1
+#define MASK(c) (-(c))
+#else
+#define MASK(c) (c)
+#endif
+
+#define V1 ((vi)(1))
+#define V0 ((vi)(0))
+#define F0 ((vf)(0.0f))
+#define COUNT(m) ((m) ? V1 : V0)
+
+VR_INLINE int any_lane(vi m)
+{
+    uvi u;
+    u.v = m;
+    int r = 0;
+    for (int l = 0; l < LANES; ++l) r |= u.a[l];
+    return r != 0;
+}
+
+VR_INLINE vf vmin(vf a, vf b) { return a < b ? a : b; }
+VR_INLINE vf vmax(vf a, vf b) { return a > b ? a : b; }
+
+/* One ray per lane, as the scalar cast_ray defines it; the rest of the packet
+ * is padded with empty rays so the last packet of a row needs no special case. */
+typedef struct {
+    vf ox, oy, oz, dx, dy, dz;  /* index coordinates: p(t) = o + t d */
+    vf lx, ly, lz;              /* headlight (towards the eye), world space */
+    vf t0;
+    vi n;
+} Packet;
+
+VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
+{
+    uvf ox, oy, oz, dx, dy, dz, lx, ly, lz, t0;
+    uvi n;
+    for (int l = 0; l < LANES; ++l) {
+        float3 o, d, oi, di;
+        float t;
+        int x = VR_MIN(gx + l, P->rect.x - 1);
+        int count = cast_ray(P, P->image.z + x, P->image.w + gy, &o, &d, &t);
+        to_index(P, o, d, &oi, &di);
+        ox.a[l] = oi.x; oy.a[l] = oi.y; oz.a[l] = oi.z;
+        dx.a[l] = di.x; dy.a[l] = di.y; dz.a[l] = di.z;
+        lx.a[l] = -d.x; ly.a[l] = -d.y; lz.a[l] = -d.z;
+        t0.a[l] = t;
+        n.a[l] = gx + l < P->rect.x ? count : 0;
+    }
+    Packet k = {ox.v, oy.v, oz.v, dx.v, dy.v, dz.v, lx.v, ly.v, lz.v, t0.v, n.v};
+    return k;
+}
+
+/* Lane-wise gather of voxels, mapped to 0..1. */
+VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
+{
+    uvi i;
+    uvf r;
+    i.v = index;
+    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
+    return r.v;
+}
+
+/* Clamp-to-edge trilinear read of a packet of points (see sample_at). */
+VR_INLINE vf sample_packet(__global const VOXEL_T *vol, const Params *P, vf x, vf y, vf z)
+{
+    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
+    x = vmin(vmax(x, F0), (vf)(nx - 1));
+    y = vmin(vmax(y, F0), (vf)(ny - 1));
+    z = vmin(vmax(z, F0), (vf)(nz - 1));
+    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
+    vf wx = x - TO_VF(ix), wy = y - TO_VF(iy), wz = z - TO_VF(iz);
+    vi sx = ix + 1 < nx ? V1 : V0;
+    vi sy = iy + 1 < ny ? (vi)(nx) : V0;
+    vi sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
+    vi b = (iz * ny + iy) * nx + ix;
+    vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + sx);
+    vf c010 = gather(vol, P, b + sy), c110 = gather(vol, P, b + sy + sx);
+    vf c001 = gather(vol, P, b + sz), c101 = gather(vol, P, b + sz + sx);
+    vf c011 = gather(vol, P, b + sz + sy), c111 = gather(vol, P, b + sz + sy + sx);
+    vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
+    vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
+    vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
+    return c0 + (c1 - c0) * wz;
+}
+
+/* A classified packet: colour and optical depth per lane (zero for NaN). */
+typedef struct { vf r, g, b, tau; } Colour;
+
+VR_INLINE Colour classify_packet(__global const float4 *lut, vf s)
+{
+    uvf u, r, g, b, t;
+    u.v = s;
+    for (int l = 0; l < LANES; ++l) {
+        float4 c = classify(lut, u.a[l]);
+        r.a[l] = c.x; g.a[l] = c.y; b.a[l] = c.z; t.a[l] = c.w;
+    }
+    Colour c = {r.v, g.v, b.v, t.v};
+    return c;
+}
+
+/* Shading weight (premultiplied lit colour, opacity) of every lane (see shade). */
+typedef struct { vf r, g, b, a; } Weight;
+
+VR_INLINE Weight shade_packet(__global const VOXEL_T *vol, const Params *P, vf x, vf y, vf z, Colour c,
+                              const Packet *k)
+{
+    vf gx = (sample_packet(vol, P, x + 1.0f, y, z) - sample_packet(vol, P, x - 1.0f, y, z))
+            * (P->spacing.w / (2.0f * P->spacing.x));
+    vf gy = (sample_packet(vol, P, x, y + 1.0f, z) - sample_packet(vol, P, x, y - 1.0f, z))
+            * (P->spacing.w / (2.0f * P->spacing.y));
+    vf gz = (sample_packet(vol, P, x, y, z + 1.0f) - sample_packet(vol, P, x, y, z - 1.0f))
+            * (P->spacing.w / (2.0f * P->spacing.z));
+    vf g2 = gx * gx + gy * gy + gz * gz;
+    vi bad = g2 != g2;                         /* a NaN neighbour: no normal */
+    g2 = bad ? F0 : g2;
+    vf gl = bad ? F0 : gx * k->lx + gy * k->ly + gz * k->lz;
+    vf cosine = g2 > 0.0f ? (gl < 0.0f ? -gl : gl) / sqrt(g2 > 0.0f ? g2 : (vf)(1.0f)) : F0;
+    float4 s = P->shading;
+    vf spec = s.z * pow(cosine, (vf)(s.w));
+    vf diffuse = s.x + s.y * cosine;
+    vf m = g2 / (g2 + P->misc.x);              /* no normal in flat regions: fade lighting in */
+    vf alpha = -expm1(-c.tau);
+    Weight w;
+    w.r = alpha * (c.r + (c.r * diffuse + spec - c.r) * m);
+    w.g = alpha * (c.g + (c.g * diffuse + spec - c.g) * m);
+    w.b = alpha * (c.b + (c.b * diffuse + spec - c.b) * m);
+    w.a = alpha;
+    return w;
+}
+
+typedef struct { vf r, g, b, depth, trans; } AccumP;
+
+VR_INLINE AccumP accum_packet(void)
+{
+    AccumP a = {F0, F0, F0, F0, (vf)(1.0f)};
+    return a;
+}
+
+/* Front to back on the lanes in mask m (see composite); the others are untouched. */
+VR_INLINE void composite_packet(AccumP *a, Weight w, vf tau, vi m)
+{
+    a->r = m ? a->r + a->trans * w.r : a->r;
+    a->g = m ? a->g + a->trans * w.g : a->g;
+    a->b = m ? a->b + a->trans * w.b : a->b;
+    a->depth = m ? a->depth + tau : a->depth;
+    a->trans = exp(-a->depth);
+}
+
+VR_INLINE Weight no_weight(void)
+{
+    Weight w = {F0, F0, F0, F0};
+    return w;
+}
+
+/* The weight on the lanes in mask m, zero on the others. */
+VR_INLINE Weight keep_weight(Weight w, vi m)
+{
+    Weight k = {m ? w.r : F0, m ? w.g : F0, m ? w.b : F0, m ? w.a : F0};
+    return k;
+}
+
+/* TVS's test per lane: the classified opacity, or the thesis's raw value. */
+#if TVS_TEST_VALUE
+#define VISIBLE_P(s, c) ((s) > 0.0f)
+#else
+#define VISIBLE_P(s, c) ((c).tau > 0.0f)
+#endif
+
+/* Brick of every lane's point, and whether it is visible. */
+VR_INLINE vi brick_packet(const Params *P, __global const uchar *visible, vf x, vf y, vf z,
+                          vi *bx, vi *by, vi *bz)
+{
+    float inv = 1.0f / (float)P->rect.z;
+    vi qx = TO_VI((x + 0.5f) * inv), qy = TO_VI((y + 0.5f) * inv), qz = TO_VI((z + 0.5f) * inv);
+    *bx = qx < 0 ? V0 : (qx > P->bricks.x - 1 ? (vi)(P->bricks.x - 1) : qx);
+    *by = qy < 0 ? V0 : (qy > P->bricks.y - 1 ? (vi)(P->bricks.y - 1) : qy);
+    *bz = qz < 0 ? V0 : (qz > P->bricks.z - 1 ? (vi)(P->bricks.z - 1) : qz);
+    uvi b;
+    b.v = (*bz * P->bricks.y + *by) * P->bricks.x + *bx;
+    uvi seen;
+    for (int l = 0; l < LANES; ++l) seen.a[l] = visible[b.a[l]];
+    return seen.v;
+}
+
+/* Next sample index of every lane in mask m past its brick (see skip_brick). */
+VR_INLINE vi skip_packet(const Params *P, const Packet *k, vi bx, vi by, vi bz, vi i, vi m)
+{
+    uvi ux, uy, uz, ui, out;
+    uvf ox, oy, oz, dx, dy, dz, t0;
+    ux.v = bx; uy.v = by; uz.v = bz; ui.v = i;
+    ox.v = k->ox; oy.v = k->oy; oz.v = k->oz; dx.v = k->dx; dy.v = k->dy; dz.v = k->dz; t0.v = k->t0;
+    for (int l = 0; l < LANES; ++l) {
+        int3 b = (int3)(ux.a[l], uy.a[l], uz.a[l]);
+        out.a[l] = skip_brick(P, b, (float3)(ox.a[l], oy.a[l], oz.a[l]), (float3)(dx.a[l], dy.a[l], dz.a[l]),
+                              t0.a[l], ui.a[l]);
+    }
+    return m ? out.v : i;
+}
+
+VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4 *counters, int gx, int gy,
+                            AccumP a, vi taken, vi shaded, vi skipped, vi stopped)
+{
+    uvf r, g, b, al;
+    uvi t, s, k, e;
+    r.v = a.r; g.v = a.g; b.v = a.b; al.v = -expm1(-a.depth);
+    t.v = taken; s.v = shaded; k.v = skipped; e.v = stopped;
+    for (int l = 0; l < LANES; ++l) {
+        if (gx + l >= P->rect.x) break;
+        int px = P->image.z + gx + l, py = P->image.w + gy;
+        out[py * P->image.x + px] = (float4)(r.a[l], g.a[l], b.a[l], al.a[l]);
+        counters[gy * P->rect.x + gx + l] = (int4)(t.a[l], s.a[l], k.a[l], e.a[l]);
+    }
+}
+
+/* Common prologue: one work-item per LANES adjacent pixels of a row of the rect. */
+#define PACKET_PROLOGUE                                                        \
+    const Params PP = P_in;                                                    \
+    const Params *P = &PP;                                                     \
+    int gx = get_global_id(0) * LANES, gy = get_global_id(1);                  \
+    if (gx >= P->rect.x || gy >= P->rect.y) return;                            \
+    Packet k = cast_packet(P, gx, gy);                                         \
+    float dt = P->origin.w;                                                    \
+    AccumP acc = accum_packet();                                               \
+    vi taken = V0, shaded = V0, skipped = V0, stopped = V0;                    \
+    vi i = V0;
+
+/* Sample points of every lane at its current index. */
+#define PACKET_POINTS                                                          \
+    vf t = k.t0 + (TO_VF(i) + 0.5f) * dt;                                      \
+    vf x = k.ox + t * k.dx, y = k.oy + t * k.dy, z = k.oz + t * k.dz;
+
+#define PACKET_EPILOGUE write_packet(P, out, counters, gx, gy, acc, taken, shaded, skipped, stopped);
+
+#endif /* LANES_H */
