@@ -120,9 +120,9 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
         ``settings``, ``devices``, ``volumes``, ``runs``, ``complete``, ``notes``.
     """
     from .evic import evic
-    from .opencl.evic_cl import evic_opencl
     from .images import write_png
     from .metrics import image_error
+    from .opencl.evic_cl import evic_opencl
     from .opencl.pool import parallel_renderer, sequential_renderer
     from .reference import render_reference
     from .transfer import preset_for
