@@ -24,12 +24,12 @@ def caption(results: dict) -> str:
     s = results["settings"]
     par = results["devices"]["parallel"]
     seq = results["devices"].get("sequential") or {}
-    seq_text = (f"{seq.get('name', '?')} sub-device of 1 compute unit, one work-item per work-group"
+    seq_text = (f"{seq.get('name', '?')} sub-device of 1 compute unit, 1-lane kernels, one work-item per work-group"
                 if seq.get("available") else "not measured")
     status = "" if results.get("complete", True) else " **Incomplete: cancelled before every run finished.**"
     return (f"Image {s['width']}x{s['height']}, step {s['step']} voxel, ERT threshold {s['ert_threshold']}, "
             f"brick {s['brick']}; parallel: {par['name']} ({par.get('platform', '')}, {par.get('compute_units')} "
-            f"compute units); sequential: {seq_text}; times are medians of {s.get('repeats', 1)} kernel runs."
+            f"compute units, {par.get('lanes', 1)} rays per work-item); sequential: {seq_text}; times are medians of {s.get('repeats', 1)} kernel runs."
             + status)
 
 

@@ -165,4 +165,5 @@ def sequential_device(device) -> tuple[object | None, str]:
         note = f"device {device.name.strip()!r} cannot be partitioned into one compute unit ({exc}); sequential time not measured"
         log.warning(note)
         return None, note
-    return subs[0], "sub-device of 1 compute unit, one work-item per work-group"
+    return subs[0], ("sub-device of 1 compute unit running the 1-lane build of the kernels (one ray per "
+                     "work-item), one work-item per work-group")

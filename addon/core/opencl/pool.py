@@ -22,7 +22,8 @@ def parallel_renderer(spec: str | None = None) -> tuple[Renderer, dict]:
         if key not in _renderers:
             choice: DeviceChoice = choose_device(spec)
             renderer = Renderer(choice.device)
-            info = dict(renderer.info, role="parallel", chosen_by=choice.reason, notes=list(choice.notes))
+            info = dict(renderer.info, role="parallel", chosen_by=choice.reason, notes=list(choice.notes),
+                        lanes=renderer.lanes)
             _renderers[key] = (renderer, info)
         return _renderers[key]  # type: ignore[return-value]
 
@@ -39,7 +40,7 @@ def sequential_renderer(spec: str | None = None) -> tuple[Renderer | None, dict]
             else:
                 renderer = Renderer(sub, sequential=True)
                 info = dict(renderer.info, role="sequential", available=True, notes=[note],
-                            parent=choice.device.name.strip())
+                            parent=choice.device.name.strip(), lanes=renderer.lanes)
                 _renderers[key] = (renderer, info)
         return _renderers[key]
 
