@@ -11,28 +11,29 @@ import numpy as np
 from .volume import Volume
 
 
-def _dilate(values: np.ndarray, reduce) -> np.ndarray:
-    """Each voxel replaced by ``reduce`` over its 3x3x3 neighbourhood, edges clamped.
+def _padded_reduce(values: np.ndarray, brick: int, reduce) -> np.ndarray:
+    """``reduce`` over every brick's voxels plus one voxel of padding on each side.
 
-    Separable: three passes of one-voxel shifts.  ``np.fmin``/``np.fmax`` skip NaN.
+    Brick ``b`` covers voxels ``bB .. (b+1)B - 1`` of an axis; with padding,
+    ``bB - 1 .. (b+1)B`` (clamped).  A reduction over a box is separable, so each
+    axis is reduced in turn: the brick's own segment (a reshape) combined with
+    the one voxel before and after it.  The first pass reads the volume once in
+    its own dtype; later passes work on arrays already shrunk by ``brick``.
     """
     out = values
     for axis in range(3):
-        lower = np.concatenate([out.take([0], axis), out.take(range(out.shape[axis] - 1), axis)], axis)
-        upper = np.concatenate([out.take(range(1, out.shape[axis]), axis), out.take([-1], axis)], axis)
-        out = reduce(reduce(out, lower), upper)
-    return out
-
-
-def _block_reduce(values: np.ndarray, brick: int, reduce) -> np.ndarray:
-    """``reduce`` over each ``brick``^3 block (the last partial block included).
-
-    ``reduceat`` needs no padding, so a brick larger than the volume costs
-    nothing extra.
-    """
-    out = values
-    for axis in range(3):
-        out = reduce.reduceat(out, np.arange(0, out.shape[axis], brick), axis=axis)
+        n = out.shape[axis]
+        starts = np.arange(0, n, brick)
+        nb = len(starts)
+        if nb * brick != n:  # repeat the last voxel so every brick is whole: min/max unchanged
+            pad = [(0, 0)] * out.ndim
+            pad[axis] = (0, nb * brick - n)
+            out = np.pad(out, pad, mode="edge")
+        shape = out.shape[:axis] + (nb, brick) + out.shape[axis + 1:]
+        segment = reduce.reduce(out.reshape(shape), axis=axis + 1)
+        before = out.take(np.maximum(starts - 1, 0), axis=axis)
+        after = out.take(np.minimum(starts + brick, n - 1), axis=axis)
+        out = reduce(reduce(segment, before), after)
     return out
 
 
@@ -53,16 +54,14 @@ def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
         where a brick holds no finite voxel.
     """
     raw = volume.data
-    if not np.issubdtype(raw.dtype, np.floating):
-        raw = raw.astype(np.float32)  # integer voxels: exact in float32 up to 2**24
-    elif volume.nonfinite_count:
-        raw = np.where(np.isfinite(raw), raw, np.nan)
-    lo = _block_reduce(_dilate(raw, np.fmin), brick, np.fmin)
-    hi = _block_reduce(_dilate(raw, np.fmax), brick, np.fmax)
+    if np.issubdtype(raw.dtype, np.floating) and volume.nonfinite_count:
+        raw = np.where(np.isfinite(raw), raw, np.nan)  # fmin/fmax skip NaN; Inf must not count either
+    lo = _padded_reduce(raw, brick, np.fmin).astype(np.float64)
+    hi = _padded_reduce(raw, brick, np.fmax).astype(np.float64)
     # Normalisation is monotonic, so the range maps through it endpoint by endpoint.
     vlo, vhi = volume.value_range
     scale = 1.0 / (vhi - vlo) if vhi > vlo else 0.0
-    ranges = np.stack([lo, hi], axis=-1).astype(np.float64)
+    ranges = np.stack([lo, hi], axis=-1)
     ranges = np.clip((ranges - vlo) * scale, 0.0, 1.0)
     return ranges.astype(np.float32)
 
