@@ -40,12 +40,16 @@ def parse(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(script_args(argv))
 
 
-def start_blender(out: Path):
+def start_blender():
     """bpy with Volray enabled from this source tree, as an installed extension would be."""
     if "bpy" not in sys.modules:  # the bpy module: keep its preferences out of the user's home
         os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="volray-demo-user-"))
-    import addon_utils
-    import bpy  # first: addon_utils is one of Blender's own modules, importable only after bpy
+    import importlib
+
+    import bpy
+
+    # addon_utils is one of Blender's own modules: importable only once bpy is.
+    addon_utils = importlib.import_module("addon_utils")
 
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()
@@ -84,7 +88,7 @@ def main(argv: list[str]) -> int:
     args = parse(argv)
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    bpy = start_blender(out)
+    bpy = start_blender()
     from addon.core.images import write_png
     from addon.core.tables import results_markdown
 
