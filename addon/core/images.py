@@ -63,6 +63,9 @@ def write_png(path: str | Path, image: np.ndarray) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(encode_png(rgba8))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; an image is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -45,8 +45,9 @@ def render_settings(props, size: tuple[int, int] | None = None):
     from ...core.settings import RenderSettings
 
     width, height = size or (props.width, props.height)
-    return RenderSettings(width=width, height=height, step=props.step, ert_threshold=props.ert_threshold,
-                          brick=props.brick)
+    # FloatProperty stores float32: round so 0.98 is reported as 0.98, not 0.9800000190734863.
+    return RenderSettings(width=width, height=height, step=round(props.step, 6),
+                          ert_threshold=round(props.ert_threshold, 6), brick=props.brick)
 
 
 def device_spec(context, props) -> str | None:
