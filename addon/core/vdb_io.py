@@ -1,0 +1,402 @@
+"""OpenVDB files: list grids, read one grid densely, write a fog volume for Blender.
+
+This is the only module that touches OpenVDB's Python module, whose name and
+availability changed across Blender versions (``pyopenvdb`` before 4.4,
+``openvdb`` since, reachable in the ``bpy`` PyPI module only after
+``bpy.utils.expose_bundled_modules()``).  :func:`openvdb_module` hides that.
+
+Index order: OpenVDB's numpy interface indexes arrays ``(x, y, z)``;
+Volray's arrays are ``(z, y, x)``.  Both sides are C-contiguous: the bindings
+scramble Fortran-ordered or strided arrays silently, so every array handed to
+them is made C-contiguous first.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from .errors import ReaderError
+from .readers._common import check_file, check_voxels, describe, guarded, make_volume, value_range
+from .readers.vdb_layout import check_layout
+from .readers.vdb_select import SCALAR_TYPES, choose_grid, refuse_grid
+from .volume import Volume
+
+#: Metadata names OpenVDB sets itself; a caller's value would clash.
+_RESERVED = (
+    "name",
+    "class",
+    "file_",
+    "value_type",
+    "vector_type",
+    "is_local_space",
+    "is_saved_as_half_float",
+)
+_LEVELSET = ("refuse", "inside")
+#: A box may hold up to 2^24 voxels however sparse; beyond that it must be at least 1/64 active.
+_SPARSE_BOX = 1 << 24
+_SPARSE_RATIO = 64
+_module = None
+
+
+def openvdb_module():
+    """Return OpenVDB's Python module, importing it the way this Blender needs.
+
+    Tries ``openvdb`` (Blender 4.4+), then exposes Blender's bundled modules
+    when ``bpy`` is importable (the ``bpy`` PyPI module) and retries, then
+    ``pyopenvdb`` (Blender before 4.4).  ``bpy`` is imported only here, and only
+    when the plain import failed, because it is slow to load.
+
+    Raises
+    ------
+    ReaderError
+        When no OpenVDB module can be imported.
+    """
+    global _module
+    if _module is not None:
+        return _module
+    try:
+        import openvdb as module
+    except ImportError:
+        module = None
+    if module is None:
+        try:
+            import bpy
+        except ImportError:
+            bpy = None
+        expose = getattr(getattr(bpy, "utils", None), "expose_bundled_modules", None)
+        if expose is not None:
+            try:
+                expose()
+                import openvdb as module
+            except Exception:  # noqa: BLE001 - any failure here just means "not available"
+                module = None
+    if module is None:
+        try:
+            import pyopenvdb as module
+        except ImportError:
+            raise ReaderError(
+                "OpenVDB's Python module is not available: run inside Blender 4.4+ (or the bpy module 4.4+), "
+                "or install a Python build of OpenVDB ('openvdb' or 'pyopenvdb')"
+            ) from None
+    _module = module
+    return module
+
+
+def has_openvdb() -> bool:
+    """Whether :func:`openvdb_module` can find a module (for skips and UI hints)."""
+    try:
+        openvdb_module()
+    except ReaderError:
+        return False
+    return True
+
+
+@guarded
+def list_vdb_grids(path: str) -> list[dict]:
+    """Describe every grid of a ``.vdb`` file from its metadata (trees are not loaded).
+
+    Returns
+    -------
+    list of dict
+        In file order: ``name``, ``index`` (position in the file, which tells
+        apart grids with the same name), ``class`` (``fog volume``, ``level
+        set``...), ``type`` (``float``, ``double``, ``vec3s``, ``ptdataidx32``...),
+        ``active_voxels``, ``bbox`` (index-space ``[min, max]``), ``voxel_size``.
+    """
+    path = check_file(path, ".vdb file")
+    check_layout(path)
+    vdb = openvdb_module()
+    try:
+        grids = vdb.readAllGridMetadata(path)
+    except Exception as exc:  # noqa: BLE001 - OSError "not a VDB file", RuntimeError on truncated streams...
+        raise ReaderError(f"{path} is not a readable OpenVDB file ({describe(exc)}); re-export it") from None
+    out = []
+    for index, grid in enumerate(grids):
+        try:
+            meta = dict(grid.metadata)
+            out.append(
+                {
+                    "name": str(grid.name),
+                    "index": index,
+                    "class": str(grid.gridClass),
+                    "type": str(grid.valueTypeName),
+                    "active_voxels": int(meta.get("file_voxel_count", -1)),
+                    "bbox": [
+                        list(meta.get("file_bbox_min", ())),
+                        list(meta.get("file_bbox_max", ())),
+                    ],
+                    "voxel_size": [float(v) for v in grid.transform.voxelSize()],
+                }
+            )
+        except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+            raise ReaderError(f"grid {index} of {path} has unreadable metadata ({describe(exc)})") from None
+    if not out:
+        raise ReaderError(f"{path} holds no grids; export a density grid")
+    return out
+
+
+@guarded
+def vdb_metadata(path: str, index: int = 0) -> dict:
+    """The metadata of one grid (user keys and OpenVDB's ``file_*`` statistics), e.g. a cache key.
+
+    Raises
+    ------
+    ReaderError
+        When the file cannot be read or has no grid ``index``.
+    """
+    path = check_file(path, ".vdb file")
+    check_layout(path)
+    vdb = openvdb_module()
+    try:
+        grids = vdb.readAllGridMetadata(path)
+    except Exception as exc:  # noqa: BLE001 - OSError, RuntimeError... become one ReaderError
+        raise ReaderError(f"{path} is not a readable OpenVDB file ({describe(exc)})") from None
+    if not 0 <= int(index) < len(grids):
+        raise ReaderError(f"{path} has {len(grids)} grid(s); no index {index}")
+    return dict(grids[int(index)].metadata)
+
+
+@guarded
+def read_vdb(
+    path: str,
+    grid: str | None = None,
+    index: int | None = None,
+    levelset: str = "refuse",
+    name: str | None = None,
+) -> Volume:
+    """Read one scalar grid of a ``.vdb`` file as a dense volume over its active bounding box.
+
+    Parameters
+    ----------
+    path : str
+        The ``.vdb`` file.
+    grid : str, optional
+        Grid name.  Default: ``density``, else the first fog volume, else the
+        first other scalar grid.
+    index : int, optional
+        Position of the grid in the file (see :func:`list_vdb_grids`); tells
+        apart grids with the same name.
+    levelset : {"refuse", "inside"}
+        A level set is a signed distance, not a density: refused by default;
+        ``"inside"`` turns it into density 1 inside, 0 outside, with a one-voxel
+        linear ramp across the surface.
+    name : str, optional
+        Volume name; defaults to the grid name.
+
+    Returns
+    -------
+    Volume
+        Spacing is the transform's voxel size, origin the world position of the
+        active box's first voxel.  ``info`` holds ``grid``, ``grid_index``,
+        ``grid_class``, ``value_type``, ``active_bbox``, ``active_voxels``,
+        ``background``, ``original_range`` and (from the shared keys) ``nan_count``.
+    """
+    path = check_file(path, ".vdb file")
+    if levelset not in _LEVELSET:
+        raise ReaderError(f"levelset must be 'refuse' or 'inside'; got {levelset!r}")
+    entries = list_vdb_grids(path)
+    entry, notes = choose_grid(path, entries, grid, index)
+    refuse_grid(path, entry, entries, levelset)
+    found = _load(path, entry, entries)
+    spacing, origin_of, transform_note = _geometry(path, found.transform)
+    dense, lo, hi = _densify(path, entry, found)
+    origin = origin_of(lo)
+    data = dense.transpose(2, 1, 0)
+    info = {
+        "grid": entry["name"],
+        "grid_index": entry["index"],
+        "grid_class": entry["class"],
+        "value_type": entry["type"],
+        "grids_in_file": len(entries),
+        "active_bbox": [list(lo), list(hi)],
+        "active_voxels": int(found.activeVoxelCount()),
+        "background": _plain(found.background),
+        "original_dtype": str(dense.dtype),
+        "original_range": value_range(data),
+    }
+    if entry["class"] == "level set":
+        # Signed distance (negative inside) in world units -> density in 0..1
+        # over a ramp one voxel wide, so the surface is anti-aliased.
+        width = float(min(spacing))
+        data = np.clip(0.5 - data.astype(np.float32) / np.float32(width), 0.0, 1.0).astype(np.float32)
+        notes.append("level set converted: inside 1, outside 0, one-voxel ramp across the surface")
+        info["levelset"] = "inside"
+    if transform_note:
+        notes.append(transform_note)
+    if notes:
+        info["note"] = "; ".join(notes)
+    return make_volume(data, path, "vdb", info, spacing=spacing, origin=origin, name=name or entry["name"])
+
+
+def _load(path: str, entry: dict, entries: list[dict]):
+    """Read the chosen grid's tree: by name when the name is unique, else all grids by position."""
+    vdb = openvdb_module()
+    try:
+        if sum(e["name"] == entry["name"] for e in entries) == 1:
+            return vdb.read(path, entry["name"])
+        grids, _ = vdb.readAll(path)
+        return grids[entry["index"]]
+    except Exception as exc:  # noqa: BLE001 - truncated or corrupt tree data
+        raise ReaderError(
+            f"could not read grid '{entry['name']}' of {path} ({describe(exc)}); the file may be damaged"
+        ) from None
+
+
+def _densify(path: str, entry: dict, found) -> tuple[np.ndarray, tuple, tuple]:
+    """The active bounding box as a dense ``(x, y, z)`` array, with its index corners.
+
+    A box far larger than the voxels in it is refused: densifying it wastes memory, and a
+    damaged tree looks just like that (one test file grew a 866-million-voxel box).
+    """
+    label = f"grid '{entry['name']}' of {path}"
+    active = int(found.activeVoxelCount())
+    if active == 0:
+        raise ReaderError(f"{label} has no active voxels; there is nothing to show")
+    lo, hi = (tuple(int(v) for v in corner) for corner in found.evalActiveVoxelBoundingBox())
+    dims = tuple(h - low + 1 for low, h in zip(lo, hi))
+    check_voxels(dims[::-1], f"the active box of {label}")
+    box = dims[0] * dims[1] * dims[2]
+    if box > _SPARSE_BOX and box > _SPARSE_RATIO * active:
+        raise ReaderError(
+            f"{label} has {active} active voxels spread over a box of {box} ({dims}); "
+            "too sparse to make dense (or damaged): crop it to the region of interest first"
+        )
+    dense = np.empty(dims, dtype=SCALAR_TYPES[entry["type"]])  # (x, y, z), C-contiguous
+    try:
+        found.copyToArray(dense, ijk=lo)
+    except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+        raise ReaderError(f"could not densify {label} ({describe(exc)})") from None
+    return dense, lo, hi
+
+
+def _geometry(path: str, transform):
+    """Spacing, a function giving the world centre of an index voxel, and a note on odd transforms.
+
+    Raises
+    ------
+    ReaderError
+        When the voxel size is not positive and finite (a damaged transform).
+    """
+    size = tuple(float(v) for v in transform.voxelSize())
+    if not all(np.isfinite(v) and v > 0 for v in size):
+        raise ReaderError(f"{path} has a grid transform with voxel size {size}; the file is damaged")
+
+    def world(ijk) -> tuple[float, float, float]:
+        return tuple(float(v) for v in transform.indexToWorld(tuple(float(c) for c in ijk)))
+
+    steps = [np.subtract(world(np.eye(3)[i]), world((0, 0, 0))) for i in range(3)]
+    aligned = all(abs(steps[i][i] - size[i]) <= 1e-6 * size[i] for i in range(3))
+    note = None
+    if not transform.isLinear or not aligned:
+        note = "transform is rotated, mirrored or not linear: only voxel size and first-voxel position are kept"
+    return size, world, note
+
+
+def _plain(value):
+    """A grid background as a JSON-ready number."""
+    return value.item() if hasattr(value, "item") else (float(value) if not isinstance(value, bool) else value)
+
+
+def write_vdb(volume: Volume, path: str, metadata: dict | None = None) -> None:
+    """Write a volume as a float fog grid named ``density`` that Blender can load.
+
+    Parameters
+    ----------
+    volume : Volume
+        Any dtype is stored as float32.  NaN and Inf voxels are written as 0
+        (Blender cannot render them); their count is stored as
+        ``volray_nonfinite_voxels``.
+    path : str
+        Target ``.vdb`` file.  Written to a temporary file beside it and moved
+        into place, so a failure never leaves a half-written file.
+    metadata : dict, optional
+        Grid metadata (str, bool, int, float, or 3-tuples of numbers), e.g. a
+        cache key.  Values survive a re-read.
+
+    Raises
+    ------
+    ReaderError
+        On a bad path or metadata, or when OpenVDB fails to write.
+    """
+    vdb = openvdb_module()
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not path.lower().endswith(".vdb"):
+        raise ReaderError(f"{path}: a VDB file name must end in .vdb (Blender goes by the extension)")
+    if not os.path.isdir(folder):
+        raise ReaderError(f"cannot write {path}: folder {folder} does not exist")
+    meta = _metadata(metadata)
+    # One C-ordered (x, y, z) float32 copy (never a view: the caller's array is not touched).
+    # float64 beyond float32's range becomes Inf and is then counted with NaN.
+    with np.errstate(over="ignore", invalid="ignore"):
+        xyz = np.array(np.asarray(volume.data).transpose(2, 1, 0), dtype=np.float32, order="C")
+    bad = ~np.isfinite(xyz)
+    xyz[bad] = 0.0
+    # Facts about the voxels written: they override a caller's keys of the same name.
+    meta["volray_nonfinite_voxels"] = int(np.count_nonzero(bad))
+    meta["volray_source_dtype"] = str(volume.data.dtype)
+    meta["volray_value_min"], meta["volray_value_max"] = (float(v) for v in volume.value_range)
+    grid = vdb.FloatGrid()
+    # tolerance 0: only voxels exactly equal to the background (0) become inactive: lossless.
+    grid.copyFromArray(xyz, ijk=(0, 0, 0), tolerance=0.0)
+    # Zero border voxels are inactive, so the active box would shrink and a
+    # re-read would give another shape and origin; two active corners pin it.
+    access = grid.getAccessor()
+    for corner in ((0, 0, 0), tuple(int(n) - 1 for n in xyz.shape)):
+        access.setValueOn(corner, float(xyz[corner]))
+    grid.name = "density"
+    grid.gridClass = vdb.GridClass.FOG_VOLUME
+    grid.saveFloatAsHalf = False  # the default, stated: half floats would lose 12-bit CT precision
+    grid.transform = _transform(vdb, volume.spacing, volume.origin)
+    for key, value in meta.items():
+        grid[key] = value
+    fd, temp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        vdb.write(temp, grid)
+        os.replace(temp, path)
+    except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+        raise ReaderError(f"could not write {path} ({describe(exc)}); check the disk space and permissions") from None
+    finally:
+        if os.path.exists(temp):
+            os.remove(temp)
+
+
+def _transform(vdb, spacing, origin):
+    """Linear transform putting voxel ``(i, j, k)``'s centre at ``origin + (i, j, k) * spacing``.
+
+    OpenVDB's matrix multiplies row vectors: the last row is the translation.
+    """
+    sx, sy, sz = (float(s) for s in spacing)
+    ox, oy, oz = (float(o) for o in origin)
+    matrix = [[sx, 0.0, 0.0, 0.0], [0.0, sy, 0.0, 0.0], [0.0, 0.0, sz, 0.0], [ox, oy, oz, 1.0]]
+    try:
+        return vdb.createLinearTransform(matrix)
+    except TypeError:  # older pyopenvdb builds take the matrix by keyword only
+        return vdb.createLinearTransform(matrix=matrix)
+
+
+def _metadata(metadata: dict | None) -> dict:
+    """Check a caller's metadata: plain names and types OpenVDB stores faithfully."""
+    out = {}
+    for key, value in (metadata or {}).items():
+        if not isinstance(key, str) or not key or key.startswith(_RESERVED):
+            raise ReaderError(f"metadata name {key!r} is empty, not a string, or reserved by OpenVDB")
+        if isinstance(value, np.generic):
+            value = value.item()
+        if (
+            isinstance(value, (list, tuple))
+            and len(value) == 3
+            and all(isinstance(v, (int, float, np.number)) for v in value)
+        ):
+            kind = int if all(isinstance(v, (int, np.integer)) for v in value) else float
+            value = tuple(kind(v) for v in value)
+        elif not isinstance(value, (str, bool, int, float)):
+            raise ReaderError(f"metadata '{key}' is a {type(value).__name__}; use str, bool, int, float or 3 numbers")
+        if isinstance(value, int) and not isinstance(value, bool) and not -(2**63) <= value < 2**63:
+            raise ReaderError(f"metadata '{key}' = {value} does not fit in 64 bits")
+        out[key] = value
+    return out
