@@ -75,3 +75,25 @@ clean:
 
 distclean: clean
 	rm -rf $(VENV) $(VENV313) wheels
+
+# make bench: the benchmark suite (docs/benchmarks.md): .venv-bench (VTK, matplotlib) and docs/results/, < 30 min.
+VENV_BENCH := .venv-bench
+BENCH_OUT ?= docs/results
+BENCH_ARGS ?=
+.PHONY: bench
+$(VENV_BENCH)/.volray-setup: requirements-bench.txt
+	$(call make_venv,$(VENV_BENCH),3.11,requirements-bench.txt)
+
+bench:
+	@start=$$(date +%s); set -e; \
+	$(MAKE) --no-print-directory setup $(VENV_BENCH)/.volray-setup; \
+	if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa'; then \
+	    echo "bench: VTK's offscreen window needs Mesa's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri)"; \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	        apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri || \
+	        { apt-get update && apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri; }; \
+	    else echo "bench: install them (as root) or the vtk part will fail"; fi; \
+	fi; \
+	$(PY) samples/bench.py --skip vtk,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
+	$(VENV_BENCH)/bin/python samples/bench.py --only vtk,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
+	echo "bench: wrote $(BENCH_OUT)/ in $$(( $$(date +%s) - start )) s"

@@ -1,0 +1,214 @@
+"""One function per part of ``samples/bench.py``: run the measurement, return its JSON object.
+
+Each takes the :class:`~.config.Plan`, the output folder and the device spec;
+the orchestration adds ``host`` and ``plan`` and writes ``<part>.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..camera import Camera
+from ..settings import CHOICES, RenderSettings
+from ..transfer import preset_for
+from .config import Plan
+from .volumes import REAL, load_real, make_sample, table_volumes
+
+
+def _log(text: str) -> None:
+    print(text, flush=True)
+
+
+def _volumes(names, plan: Plan) -> list:
+    found, missing = table_volumes(list(names), plan.sample_n)
+    for note in missing:
+        _log(f"  {note}")
+    return found
+
+
+def _devices(device) -> dict:
+    from ..opencl.pool import parallel_renderer, sequential_renderer
+
+    return {"parallel": parallel_renderer(device)[1], "sequential": sequential_renderer(device)[1]}
+
+
+def table1(plan: Plan, out: Path, device) -> dict:
+    from .tables import auto_vs_best, run_table1, shape
+
+    vols = _volumes(plan.table_volumes, plan)
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    results = run_table1(vols, settings, {"real": plan.repeats_real, "sample": plan.repeats_sample},
+                         device=device, log=_log)
+    results["auto_vs_best"] = auto_vs_best(results)
+    results["shape"] = shape(results)
+    results["missing"] = [n for n in plan.table_volumes if n not in {v.name for v in vols}]
+    return results
+
+
+def single_worker(plan: Plan, out: Path, device) -> dict:
+    """Run inside ``POCL_MAX_PTHREAD_COUNT=1`` (``samples/bench.py`` starts it): one thread, truly."""
+    import os
+
+    from ..opencl.pool import parallel_renderer, sequential_renderer
+    from .limit import sample_only
+    from .tables import single_thread_rows
+
+    vols = _volumes(plan.single_volumes, plan)
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    rows = single_thread_rows(vols, settings, repeats=1, device=device)
+    limits = []
+    par, seq = parallel_renderer(device)[0], sequential_renderer(device)[0]
+    for bv in vols:
+        cam = Camera.orbit_volume(bv.volume)
+        for label, renderer, lanes in (("1 thread, 1 ray per work-item", seq, 1),
+                                       ("1 thread, packets", par, max(plan.limit_lanes))):
+            m = sample_only(renderer, bv.volume, cam, settings, plan.limit_repeats, lanes=lanes)
+            limits.append({"volume": bv.name, "mode": label, **m})
+    return {"pocl_max_pthread_count": os.environ.get("POCL_MAX_PTHREAD_COUNT"), "rows": rows, "limit": limits,
+            "settings": settings.to_dict()}
+
+
+def single(plan: Plan, out: Path, device) -> dict:  # pragma: no cover - run as a subprocess by bench.py
+    raise RuntimeError("part 'single' runs in a subprocess (samples/bench.py)")
+
+
+def sweep(plan: Plan, out: Path, device) -> dict:
+    from ..opencl.pool import parallel_renderer
+    from ..phantoms import marschner_lobb
+    from .sweep import sweep_volume
+
+    renderer = parallel_renderer(device)[0]
+    results = []
+    for name in plan.sweep_volumes:
+        if name == "marschner_lobb":
+            vol = marschner_lobb(plan.marschner_n)
+        elif name in REAL:
+            bv = load_real(name)
+            if bv is None:
+                _log(f"  sweep: {name} missing, skipped")
+                continue
+            vol = bv.volume
+        else:
+            vol = make_sample(name, plan.sample_n).volume
+        results.append(sweep_volume(renderer, vol, plan.sweep_size, plan.sweep_repeats, steps=plan.sweep_steps,
+                                    thresholds=plan.sweep_thresholds, log=_log))
+    return {"device": parallel_renderer(device)[1], "volumes": results}
+
+
+def scaling(plan: Plan, out: Path, device) -> dict:
+    from ..opencl.pool import parallel_renderer
+    from . import scaling as sc
+
+    renderer = parallel_renderer(device)[0]
+    base = load_real("engine_ct") if not plan.quick else None
+    vol = base.volume if base else make_sample("engine_like", plan.sample_n).volume
+    r = plan.scaling_repeats
+    return {"device": parallel_renderer(device)[1],
+            "volume_size": sc.volume_size(renderer, plan.volume_sizes, plan.volume_image, repeats=r, log=_log),
+            "image_size": sc.image_size(renderer, vol, plan.image_sizes, max_size=plan.image_caps, repeats=r,
+                                        log=_log),
+            "occupancy": sc.occupancy(renderer, vol, image=plan.occupancy_image, variants=("ESS", "FAST"), repeats=r,
+                                      log=_log)}
+
+
+def limit(plan: Plan, out: Path, device) -> dict:
+    from ..opencl.pool import parallel_renderer, sequential_renderer
+    from .limit import fractions, sample_only
+
+    par, par_info = parallel_renderer(device)
+    seq, seq_info = sequential_renderer(device)
+    table = json.loads((out / "table1.json").read_text()) if (out / "table1.json").exists() else None
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    vols = _volumes([n for n in plan.table_volumes], plan)
+    per_volume = []
+    for bv in vols:
+        cam = Camera.orbit_volume(bv.volume)
+        modes = [sample_only(par, bv.volume, cam, settings, plan.limit_repeats, lanes=n) for n in plan.limit_lanes]
+        best = max(modes, key=lambda m: m["samples_per_s"] or 0)
+        sequential = sample_only(seq, bv.volume, cam, settings, plan.limit_repeats) if seq else None
+        runs = [r for r in (table or {}).get("runs", []) if r["volume"] == bv.name]
+        per_volume.append({"volume": bv.name, "modes": modes, "best": best, "sequential": sequential,
+                           "speedup": (sequential["kernel_s"] / best["kernel_s"]) if sequential else None,
+                           "fractions": fractions(runs, best["samples_per_s"])})
+        _log(f"  limit: {bv.name} {best['samples_per_s'] / 1e6:.1f} M samples/s at best")
+    return {"devices": {"parallel": par_info, "sequential": seq_info}, "volumes": per_volume,
+            "evic": [_evic_rate(par, bv.volume, plan.limit_repeats) for bv in vols], "settings": settings.to_dict()}
+
+
+def _evic_rate(renderer, volume, repeats: int) -> dict:
+    """Bytes of voxels per second of the OpenCL EVIC (as benchmark() runs it), median after one warm-up."""
+    import statistics
+    import time
+
+    from ..opencl.evic_cl import evic_opencl
+
+    evic_opencl(volume, device=renderer.device, context=renderer.context)  # builds the kernels
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = evic_opencl(volume, device=renderer.device, context=renderer.context)
+        times.append(time.perf_counter() - t0)
+    seconds = statistics.median(times)
+    nbytes = int(volume.data.nbytes)
+    return {"volume": volume.name, "bytes": nbytes, "dtype": str(volume.data.dtype), "voxels": int(volume.data.size),
+            "seconds": seconds, "gb_per_s": nbytes / seconds / 1e9, "evic": float(result.value),
+            "options": result.options}
+
+
+def leaveout(plan: Plan, out: Path, device) -> dict:
+    from ..opencl.pool import parallel_renderer
+    from . import leaveout as lo
+
+    renderer, info = parallel_renderer(device)
+    names = [n for n in plan.table_volumes if n in REAL] or list(plan.table_volumes[:1])
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    rows = {"switches": [], "reuse": [], "tf_change": []}
+    for bv in _volumes(names, plan):
+        rows["switches"].append(lo.switches(renderer.device, bv.volume, settings, plan.leaveout_variants,
+                                            plan.leaveout_repeats))
+        rows["reuse"].append(lo.reuse(renderer.device, bv.volume, settings))
+        rows["tf_change"].append(lo.tf_change(renderer.device, bv.volume, settings, repeats=plan.leaveout_repeats))
+        _log(f"  leaveout: {bv.name} done")
+    return {"device": info, **rows}
+
+
+def import_(plan: Plan, out: Path, device) -> dict:
+    from ..phantoms import engine_like
+    from .peers_cycles import import_timing
+
+    return import_timing(engine_like(plan.import_n), plan.import_repeats)
+
+
+def cycles(plan: Plan, out: Path, device) -> dict:
+    from .peers_cycles import render_cycles
+
+    rows = []
+    for bv in _volumes(plan.cycles_volumes, plan):
+        source = bv.source
+        if bv.kind == "sample":  # the operator imports files: save the generated sample first
+            import tempfile
+
+            import numpy as np
+
+            source = str(Path(tempfile.mkdtemp(prefix="volray-bench-")) / f"{bv.name}.npy")
+            np.save(source, bv.volume.data)
+        png = str(out / f"cycles_{bv.name}.png") if not plan.quick else None
+        rows.append(render_cycles(source, bv.volume, preset_for(bv.volume), Camera.orbit_volume(bv.volume),
+                                  plan.cycles_size, plan.cycles_size, plan.cycles_samples, plan.cycles_repeats, png))
+        _log(f"  cycles: {bv.name} {rows[-1]['render_s']:.1f} s")
+    return {"renders": rows}
+
+
+def vtk(plan: Plan, out: Path, device) -> dict:
+    from .peers_vtk import render_vtk
+
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    rows = []
+    for bv in _volumes(plan.table_volumes, plan):
+        png = str(out / f"vtk_{bv.name}.png") if bv.kind == "real" and not plan.quick else None
+        rows.append(render_vtk(bv.volume, preset_for(bv.volume), Camera.orbit_volume(bv.volume), settings,
+                               plan.vtk_repeats, png))
+        _log(f"  vtk: {bv.name} {rows[-1]['render_s']:.3f} s")
+    return {"renders": rows, "variants_compared": list(CHOICES)}
+

@@ -1,0 +1,156 @@
+"""Markdown of the peers (VTK, Cycles), the import, "leave out" and the targets.
+
+Every comparison is between numbers of the same run on the same machine; the
+targets are reported, never asserted (``docs/benchmarks.md``).
+"""
+
+from __future__ import annotations
+
+from ..settings import CHOICES, VARIANTS
+from .machine import header
+from .report_tables import _f, _table
+
+
+def _runs(t1: dict | None) -> dict:
+    return {(r["volume"], r["variant"]): r for r in (t1 or {}).get("runs", [])}
+
+
+def _best(t1: dict, volume: str) -> tuple[str | None, float | None]:
+    runs = _runs(t1)
+    timed = {v: runs[(volume, v)]["parallel_s"] for v in CHOICES if (volume, v) in runs and runs[(volume, v)]["parallel_s"]}
+    if not timed:
+        return None, None
+    best = min(timed, key=timed.get)
+    return best, timed[best]
+
+
+def peers_md(t1: dict | None, vtk: dict | None, cyc: dict | None, imp: dict | None, host: dict) -> str:
+    parts = []
+    runs = _runs(t1)
+    device = (t1 or {}).get("devices", {}).get("parallel")
+    if vtk:
+        r0 = vtk["renders"][0] if vtk["renders"] else {}
+        settings = (f"{r0.get('image', ['?'])[0]}^2, sample distance = step x min spacing, opacity unit distance = "
+                    f"unit step x min spacing, Phong 0.3/0.7/0.2/32, AutoAdjustSampleDistances off, "
+                    f"ImageSampleDistance 1, VTK {r0.get('vtk_version')} ({r0.get('window')}, offscreen), "
+                    f"{r0.get('threads')} threads; median of the timed Render() calls")
+        parts += [header("VTK vtkFixedPointVolumeRayCastMapper against Volray", vtk["host"], device, settings,
+                         ["Volray times: parallel kernel seconds of Table 1 (same run, same size and step)"]), ""]
+        rows = []
+        for r in vtk["renders"]:
+            best, best_s = _best(t1, r["volume"]) if t1 else (None, None)
+            bvr = runs.get((r["volume"], "BVR"), {}).get("parallel_s")
+            rows.append([r["volume"], _f(r["render_s"], 3), _f(r["first_render_s"], 3), f"{best} {_f(best_s, 4)}",
+                         _f(r["render_s"] / best_s if best_s else None, 2), _f(bvr, 4),
+                         _f(r["render_s"] / bvr if bvr else None, 2)])
+        parts += [_table(["volume", "VTK s", "VTK first render s", "Volray best", "VTK / best", "Volray BVR s",
+                          "VTK / BVR"], rows), ""]
+    if cyc:
+        rows = []
+        for r in cyc["renders"]:
+            fast = runs.get((r["volume"], "FAST"), {}).get("parallel_s")
+            same = t1 and t1["settings"]["width"] == r["image"][0]
+            rows.append([r["volume"], f"{r['image'][0]}^2", r["samples"], _f(r["render_s"], 2),
+                         _f(fast, 4) if same else "- (other size)", _f(r["render_s"] / fast if fast and same else None, 0)])
+        r0 = cyc["renders"][0] if cyc["renders"] else {}
+        parts += [header("Cycles CPU against Volray FAST", cyc["host"], device,
+                         f"Blender {r0.get('blender')}, Cycles CPU ({r0.get('threads') or 'auto'} threads), "
+                         f"{r0.get('samples')} samples, ray-marching volumes ({'biased' if r0.get('volume_biased') else 'unbiased'}), "
+                         f"step rate {r0.get('volume_step_rate')}, denoising off; Principled Volume from the same "
+                         "transfer function; same camera",
+                         [f"Quality: {r0.get('quality')}", f"Each render includes {r0.get('includes')}"]), "",
+                  _table(["volume", "image", "samples", "Cycles s", "Volray FAST s", "Cycles / FAST"], rows), ""]
+    if imp:
+        parts += [header("Import into a VDB volume object", imp["host"], None,
+                         f"{'x'.join(map(str, imp['shape']))} {imp['dtype']} .npy through {imp['path']}; Blender "
+                         f"{imp['blender']}; median of {len(imp['import_all_s'])}"), "",
+                  _table(["volume", "import s", "all runs s"],
+                         [[imp["volume"], _f(imp["import_s"], 3), ", ".join(_f(t, 3) for t in imp["import_all_s"])]]),
+                  ""]
+    return "\n".join(parts)
+
+
+def leaveout_md(lo: dict) -> str:
+    parts = [header("Leave out what a scene does not need: before and after", lo["host"], lo["device"],
+                    "the Table 1 size and step, transfer function and camera of Table 1"), ""]
+    rows = []
+    for vol in lo["switches"]:
+        for option in ("footprint", "compact_storage"):
+            for r in vol[option]:
+                rows.append([vol["volume"], option.replace("_", " "), "on" if r["on"] else "off", r["variant"],
+                             _f(r["parallel_s"], 4), r["rays_launched"], r["device_bytes"], r["storage"]])
+    parts += [_table(["volume", "switch", "state", "variant", "parallel s", "rays launched", "device bytes",
+                      "storage"], rows), "", "### Buffer reuse: first and second render of a fresh renderer", ""]
+    rows = [[r["volume"], r["variant"], x["render"], _f(x["wall_s"], 4), _f(x["kernel_s"], 4), x["uploads"],
+             x["range_builds"], x["visibility_builds"]] for r in lo["reuse"] for x in r["renders"]]
+    parts += [_table(["volume", "variant", "render", "wall s", "kernel s", "volume uploads", "min/max builds",
+                      "visibility builds"], rows), "", "### Transfer-function change", ""]
+    rows = [[t["volume"], b["brick"], b["bricks"], _f(b["brick_ranges_s"], 4), _f(b["visible_bricks_s"], 5),
+             _f(b["ratio"], 0)] for t in lo["tf_change"] for b in t["bricks"]]
+    parts += [_table(["volume", "brick", "bricks", "rebuild min/max s", "derive visibility s", "ratio"], rows), ""]
+    rows = [[t["volume"], t["variant"], _f(t["render_after_edit"]["wall_s"], 4),
+             t["render_after_edit"]["range_builds"]] for t in lo["tf_change"]]
+    parts += ["Render right after the edit (the min/max table is reused, only visibility is derived):", "",
+              _table(["volume", "variant", "wall s", "min/max rebuilt"], rows), ""]
+    return "\n".join(parts)
+
+
+def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
+    """Each target of the issue with its measured value, met or not, and by how much."""
+    out = []
+
+    def add(name, value, goal, met, detail):
+        out.append({"target": name, "value": value, "goal": goal, "met": met, "detail": detail})
+
+    runs = _runs(t1)
+    for r in (vtk or {}).get("renders", []):
+        vol = next((v for v in (t1 or {}).get("volumes", []) if v["name"] == r["volume"]), None)
+        if not vol or vol.get("kind") != "real":
+            continue
+        best, best_s = _best(t1, r["volume"])
+        bvr = runs.get((r["volume"], "BVR"), {}).get("parallel_s")
+        if best_s:
+            ratio = r["render_s"] / best_s
+            add(f"best variant >= 2x faster than VTK fixed-point ({r['volume']})", ratio, 2.0, ratio >= 2.0,
+                f"{best} {best_s:.3f} s against VTK {r['render_s']:.3f} s: x{ratio:.2f}")
+        if bvr:
+            ratio = r["render_s"] / bvr
+            add(f"BVR no slower than VTK fixed-point ({r['volume']})", ratio, 1.0, ratio >= 1.0,
+                f"BVR {bvr:.3f} s against VTK {r['render_s']:.3f} s: x{ratio:.2f}")
+    for r in (cyc or {}).get("renders", []):
+        fast = runs.get((r["volume"], "FAST"), {}).get("parallel_s")
+        if fast and t1["settings"]["width"] == r["image"][0]:
+            ratio = r["render_s"] / fast
+            add(f"FAST >= 50x faster than Cycles 16-sample CPU ({r['volume']})", ratio, 50.0, ratio >= 50.0,
+                f"Cycles {r['render_s']:.1f} s against FAST {fast:.3f} s: x{ratio:.0f}")
+    for v in (limit or {}).get("volumes", []):
+        for f in v["fractions"]:
+            if f["variant"] in VARIANTS:
+                add(f"{f['variant']} >= 50% of the trilinear limit per sample taken ({f['volume']})",
+                    f["fraction_per_sample"], 0.5, f["fraction_per_sample"] >= 0.5,
+                    f"{f['samples_per_s'] / 1e6:.1f} M samples/s of {v['best']['samples_per_s'] / 1e6:.1f}; "
+                    f"per trilinear read {f['fraction_per_read']:.2f}")
+    for e in (limit or {}).get("evic", []):
+        add(f"EVIC >= 2 GB/s ({e['volume']})", e["gb_per_s"], 2.0, e["gb_per_s"] >= 2.0,
+            f"{e['bytes'] / 1e6:.0f} MB ({e['dtype']}) in {e['seconds']:.3f} s")
+    if imp:
+        add(f"{'x'.join(map(str, imp['shape']))} import < 2 s", imp["import_s"], 2.0, imp["import_s"] < 2.0,
+            f"{imp['import_s']:.2f} s median")
+    for a in (t1 or {}).get("auto_vs_best", []):
+        add(f"AUTO within 10% of the best variant ({a['volume']})", a["ratio"], 1.10, a["within_10_percent"],
+            f"AUTO ({a['auto_variant']}, brick {a['auto_brick']}) {a['auto_s']:.3f} s, best {a['best_variant']} "
+            f"{a['best_s']:.3f} s")
+    return out
+
+
+def targets_md(rows: list[dict]) -> str:
+    def by(r):
+        if r["met"]:
+            return "met"
+        v, g = r["value"], r["goal"]
+        if "within" in r["target"] or "import" in r["target"]:
+            return f"**missed** by {(v / g - 1) * 100:.0f}%"
+        return f"**missed**: {v / g * 100:.0f}% of the goal"
+
+    return _table(["target", "measured", "goal", "result", "detail"],
+                  [[r["target"], _f(float(r["value"]), 2), r["goal"], by(r), r["detail"]] for r in rows])

@@ -1,0 +1,159 @@
+"""Markdown of each part's JSON: every table headed with machine, device, date and settings.
+
+Pure Python (no numpy, no pyopencl), so the report step runs in ``.venv-bench``.
+"""
+
+from __future__ import annotations
+
+from .. import tables as core_tables
+from .machine import header
+
+
+def _f(value, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float) and (abs(value) >= 1e5 or (0 < abs(value) < 10 ** -digits)):
+        return f"{value:.{max(1, digits - 1)}e}"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def _table(head: list[str], rows: list[list], align: str | None = None) -> str:
+    rule = align or "|" + "|".join("---" if i == 0 else "---:" for i in range(len(head))) + "|"
+    return "\n".join(["| " + " | ".join(head) + " |", rule] + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows])
+
+
+def table1_md(t1: dict, single: dict | None) -> str:
+    s = t1["settings"]
+    settings = (f"{s['width']}x{s['height']}, step {s['step']} voxel, ERT {s['ert_threshold']}, brick {s['brick']}, "
+                f"repeats {s['repeats']}, kernel time from OpenCL profiling events")
+    seq = t1["devices"].get("sequential", {})
+    extra = [(f"Sequential: {seq.get('name')} sub-device of 1 compute unit, one work-item per work-group; "
+             f"CPU utilisation while it ran: {_f(seq.get('cpu_utilisation'), 2)} CPUs (median over volumes)"),
+             "\"Parallel\" is PoCL on the CPU's cores, not a GPU"] + [f"Note: {n}" for n in t1.get("notes", [])]
+    parts = [header("Table 1: sequential and parallel seconds, speedup", t1["host"], t1["devices"]["parallel"],
+                    settings, extra), core_tables.table1_markdown(t1), "",
+             "### Table 2: TVS without and with branch distribution (RBDV)", "", core_tables.table2_markdown(t1), "",
+             "Ratio: RBDV speedup over TVS speedup (the thesis's Table 2 measure).", ""]
+    vols = {v["name"]: v for v in t1["volumes"]}
+    parts += ["### Volumes", "", _table(["volume", "kind", "shape (z, y, x)", "dtype", "spacing", "EVIC",
+                                          "transfer function", "repeats", "seq CPU use"],
+                                         [[v["name"], v.get("kind"), "x".join(map(str, v["shape"])), v["dtype"],
+                                           ", ".join(f"{x:g}" for x in v["spacing"]), _f(v["evic"], 2),
+                                           v["transfer_function"], v.get("repeats"),
+                                           _f(v.get("sequential_cpu_utilisation"), 2)] for v in vols.values()]), ""]
+    if single and single.get("rows"):
+        by = {(r["volume"], r["variant"]): r for r in t1["runs"]}
+        rows = []
+        for r in single["rows"]:
+            run = by.get((r["volume"], r["variant"]), {})
+            par = run.get("parallel_s")
+            rows.append([r["volume"], r["variant"], _f(r["single_thread_s"]), _f(run.get("sequential_s")),
+                         _f(par, 4), _f(r["single_thread_s"] / par if par else None, 1)])
+        parts += ["### Extra: a truly single-threaded baseline (not the issue's definition)", "",
+                  ("The sequential renderer again, in a child process started with `POCL_MAX_PTHREAD_COUNT=1`, "
+                  "so PoCL has one worker thread; one run each. The issue's sequential column above is kept as "
+                  "defined."), "",
+                  _table(["volume", "variant", "1-thread s", "issue's sequential s", "parallel s",
+                          "speedup vs 1 thread"], rows), ""]
+    auto = t1.get("auto_vs_best", [])
+    if auto:
+        parts += ["### AUTO against the best variant", "",
+                  _table(["volume", "best variant", "best s", "AUTO s", "AUTO / best", "within 10%", "AUTO chose",
+                          "reasons"],
+                         [[a["volume"], a["best_variant"], _f(a["best_s"], 4), _f(a["auto_s"], 4), _f(a["ratio"], 2),
+                           "yes" if a["within_10_percent"] else "**no**", f"{a['auto_variant']}, brick {a['auto_brick']}",
+                           "; ".join(a["reasons"])] for a in auto]), ""]
+    return "\n".join(parts)
+
+
+def sweep_md(sw: dict) -> str:
+    parts = []
+    for v in sw["volumes"]:
+        front = set(v["pareto"])
+        settings = (f"{v['size'][0]}x{v['size'][1]} (small: the float64 reference is numpy), transfer function "
+                    f"{v['transfer_function']}, reference: float64 BVR at step {v['reference_step']} "
+                    f"({v['reference_s']:.1f} s)")
+        parts += [header(f"Error against run time: {v['volume']}", sw["host"], sw["device"], settings), ""]
+        rows = [[p["variant"], p["step"], p["ert_threshold"], _f(p["parallel_s"], 4), _f(p["rmse"], 4),
+                 _f(p["max_abs_error"], 4), p["samples_taken"], "**front**" if i in front else ""]
+                for i, p in enumerate(v["points"])]
+        parts += [_table(["variant", "step (voxel)", "ERT threshold", "parallel s", "RMSE", "max error",
+                          "samples taken", "Pareto"], rows), ""]
+        d = v.get("decomposition")
+        if d:
+            parts += ["Where the error comes from (Marschner-Lobb, exact function known):", "",
+                      _table(["error", "RMSE", "max"],
+                             [[("reconstruction, sample-wise (trilinear of the grid vs the function, "
+                               f"{d['samples']['points']} random points)"), _f(d["samples"]["rmse"], 4),
+                               _f(d["samples"]["max_abs_error"], 4)],
+                              [(f"reconstruction, image (trilinear reference vs exact-function render, step "
+                               f"{d['image_reconstruction']['step']})"), _f(d["image_reconstruction"]["rmse"], 4),
+                               _f(d["image_reconstruction"]["max_abs_error"], 4)]]), "",
+                      _table(["step", "integration RMSE (vs finest step, trilinear)", "total RMSE (vs exact)"],
+                             [[i["step"], _f(i["rmse_vs_finest"], 4), _f(i["rmse_vs_exact"], 4)]
+                              for i in d["integration"]]), ""]
+    return "\n".join(parts)
+
+
+def scaling_md(sc: dict) -> str:
+    from .scaling import growth
+
+    vs, im, oc = sc["volume_size"], sc["image_size"], sc["occupancy"]
+    parts = [header("Scaling with volume size", sc["host"], sc["device"],
+                    f"{vs['volume']} generated at n^3, image {vs['image'][0]}^2, step {vs['step']} voxel"), ""]
+    rows = []
+    for variant in sorted({p["variant"] for p in vs["points"]}):
+        pts = [p for p in vs["points"] if p["variant"] == variant]
+        k = growth([p["n"] for p in pts], [p["parallel_s"] for p in pts])
+        rows += [[p["n"], variant, _f(p["parallel_s"], 4), p["samples_taken"], _f(p["samples_per_s"] / 1e6, 1),
+                  _f(k[i - 1], 2) if i else "-"] for i, p in enumerate(pts)]
+    parts += [_table(["n", "variant", "parallel s", "samples", "M samples/s", "exponent vs previous n"], rows), "",
+              "Exponent: local slope of log time against log n (1 = linear in n, as the samples per ray are).", "",
+              header("Scaling with image size", sc["host"], sc["device"],
+                     f"{im['volume']}, step {im['step']} voxel, caps {im['capped']}"), ""]
+    rows = []
+    for variant in sorted({p["variant"] for p in im["points"]}):
+        pts = [p for p in im["points"] if p["variant"] == variant]
+        k = growth([p["pixels"] for p in pts], [p["parallel_s"] for p in pts])
+        rows += [[f"{p['size']}^2", variant, _f(p["parallel_s"], 4), p["rays_launched"],
+                  _f(p["samples_per_s"] / 1e6, 1), _f(k[i - 1], 2) if i else "-"] for i, p in enumerate(pts)]
+    parts += [_table(["image", "variant", "parallel s", "rays launched", "M samples/s", "exponent vs pixels"], rows),
+              "", header("ESS time against occupancy", sc["host"], sc["device"],
+                         f"{oc['volume']}, {oc['image'][0]}^2, step {oc['step']}, brick {oc['brick']}; the "
+                         "industrial ramp's opacity onset moved"), "",
+              _table(["onset", "variant", "occupancy", "parallel s", "samples taken", "M samples/s"],
+                     [[p["onset"], p["variant"], _f(p["occupancy"], 3), _f(p["parallel_s"], 4), p["samples_taken"],
+                       _f(p["samples_per_s"] / 1e6 if p["samples_per_s"] else None, 1)] for p in oc["points"]]), ""]
+    return "\n".join(parts)
+
+
+def limit_md(li: dict, single: dict | None) -> str:
+    dev = li["devices"]["parallel"]
+    s = li["settings"]
+    cu, width = dev.get("compute_units"), dev.get("native_vector_width_float")
+    parts = [header("The limit: trilinear samples per second (kernels/sample_only.cl)", li["host"], dev,
+                    f"{s['width']}x{s['height']}, step {s['step']} voxel, same rays as the variants",
+                    [(f"Ideal parallel speedup on this device: {cu} compute units x {width} float lanes = "
+                     f"{cu * width if cu and width else '?'}")]), ""]
+    rows = []
+    for v in li["volumes"]:
+        for m in v["modes"]:
+            rows.append([v["volume"], f"parallel, {m['lanes']} ray(s) per work-item", _f(m["kernel_s"], 4),
+                         _f(m["samples_per_s"] / 1e6, 1), "best" if m is v["best"] or m == v["best"] else ""])
+        if v.get("sequential"):
+            q = v["sequential"]
+            rows.append([v["volume"], "sequential sub-device, 1 work-item per group", _f(q["kernel_s"], 4),
+                         _f(q["samples_per_s"] / 1e6, 1), f"speedup to best x{_f(v['speedup'], 1)}"])
+    for m in (single or {}).get("limit", []):
+        rows.append([m["volume"], f"{m['mode']} (POCL_MAX_PTHREAD_COUNT=1)", _f(m["kernel_s"], 4),
+                     _f(m["samples_per_s"] / 1e6, 1), ""])
+    parts += [_table(["volume", "mode", "kernel s", "M samples/s", ""], rows), "",
+              "### Each variant against the limit", "",
+              ("Per sample taken (the issue's measure; a shaded sample reads the volume 7 times, so shading "
+              "variants cannot pass about 1/7) and per trilinear read (`taken + 6 x shaded`)."), ""]
+    rows = [[f["volume"], f["variant"], _f(f["parallel_s"], 4), _f(f["samples_per_s"] / 1e6, 1),
+             _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3)]
+            for v in li["volumes"] for f in v["fractions"]]
+    parts += [_table(["volume", "variant", "parallel s", "M samples/s", "fraction of limit", "M reads/s",
+                      "fraction per read"], rows), ""]
+    return "\n".join(parts)

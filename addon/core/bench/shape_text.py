@@ -1,0 +1,97 @@
+"""The comparison with the thesis, as sentences built from the measured numbers.
+
+The thesis's absolute times (a GTX 680 against one i7-2600 thread) cannot be
+compared with PoCL on two CPU cores; its *shape* can: which variant wins, how
+the variants order, how the speedup moves with EVIC, and whether branch
+distribution pays more on complex volumes.
+"""
+
+from __future__ import annotations
+
+from .tables import THESIS_EVIC, THESIS_RBDV_RATIO, THESIS_TABLE1, _spearman
+from .volumes import THESIS_ROLE
+
+_THESIS_VARIANTS = ("BVR", "ERT", "ESS", "TVS")
+
+
+def _thesis_order(volume: str) -> list[str]:
+    return sorted(_THESIS_VARIANTS, key=lambda v: THESIS_TABLE1[v][volume][1])
+
+
+def _thesis_trend(variant: str) -> float | None:
+    names = sorted(THESIS_EVIC, key=THESIS_EVIC.get)
+    return _spearman([THESIS_EVIC[n] for n in names], [THESIS_TABLE1[variant][n][2] for n in names])
+
+
+def _word(rho: float | None) -> str:
+    if rho is None:
+        return "too few volumes to say"
+    if rho <= -0.5:
+        return f"falls as EVIC rises (rank correlation {rho:+.2f})"
+    if rho >= 0.5:
+        return f"rises with EVIC (rank correlation {rho:+.2f})"
+    return f"shows no clear trend with EVIC (rank correlation {rho:+.2f})"
+
+
+def shape_text(t1: dict, single: dict | None = None) -> list[str]:
+    """Markdown bullet lines comparing this run's Table 1 and 2 with the thesis's."""
+    sh = t1["shape"]
+    per = sh["per_volume"]
+    lines = []
+    wins = [f"{name} ({THESIS_ROLE.get(name, name)}, EVIC {p['evic']:.2f}): **{p['fastest']}**" for name, p in per.items()]
+    lines.append("- **Which variant wins.** Thesis: ESS on all three volumes (GPU 0.11, 0.11, 0.03 s). Here, the "
+                 "fastest of the six on each volume: " + "; ".join(wins) + ".")
+    orders = []
+    for name, p in per.items():
+        role = THESIS_ROLE.get(name, "").replace(" (sample)", "")
+        ours = [v for v in p["ranking"] if v in _THESIS_VARIANTS]
+        theirs = _thesis_order(role) if role in THESIS_EVIC else None
+        orders.append(f"{name}: {' < '.join(ours)}" + (f" (thesis {role}: {' < '.join(theirs)})" if theirs else ""))
+    lines.append("- **Order of the thesis's four variants by parallel time**, fastest first: " + "; ".join(orders) + ".")
+    runs = {(r["volume"], r["variant"]): r for r in t1["runs"]}
+    speed = []
+    for name in per:
+        bvr, fast = runs.get((name, "BVR")), runs.get((name, "FAST"))
+        if bvr and fast and fast["parallel_s"]:
+            speed.append(f"{name} x{bvr['parallel_s'] / fast['parallel_s']:.1f}")
+    if speed:
+        lines.append("- **What the optimisations buy** (BVR time over FAST time, parallel): " + ", ".join(speed)
+                     + ". The thesis's best optimisation (ESS) bought x1.7 (Engine), x1.6 (Metal Plate), x2.3 (Abdomen).")
+    trend = sh["speedup_vs_evic"]
+    sp = []
+    for v in _THESIS_VARIANTS:
+        t = trend.get(v, {})
+        values = ", ".join(f"x{s:.2f}" for s in t.get("speedup", []))
+        sp.append(f"{v}: {values} in EVIC order, {_word(t.get('rank_correlation'))}; thesis {_word(_thesis_trend(v))}")
+    lines.append("- **Speedup (sequential over parallel) against EVIC** (" + " < ".join(sh["evic_order"]) + "): "
+                 + "; ".join(sp) + ".")
+    bvr_speed = [runs[(n, "BVR")]["speedup"] for n in per if (n, "BVR") in runs and runs[(n, "BVR")]["speedup"]]
+    seq = t1["devices"].get("sequential", {})
+    if bvr_speed:
+        lines.append(f"- **Size of the speedup.** BVR's is x{min(bvr_speed):.2f} to x{max(bvr_speed):.2f} here "
+                     "against x42 to x44 in the thesis: the parallel device is 2 CPU cores (PoCL), not 1536 GPU "
+                     f"cores, and the sequential sub-device kept {seq.get('cpu_utilisation') or 0:.2f} CPUs busy "
+                     "(PoCL does not confine a one-compute-unit sub-device to one thread), so the baseline is not "
+                     "one thread either.")
+    if single and single.get("rows"):
+        st = {(r["volume"], r["variant"]): r["single_thread_s"] for r in single["rows"]}
+        ratio = [f"{n} x{st[(n, 'BVR')] / runs[(n, 'BVR')]['parallel_s']:.2f}" for n in per
+                 if (n, "BVR") in st and (n, "BVR") in runs and runs[(n, "BVR")]["parallel_s"]]
+        if ratio:
+            lines.append("- Against a truly single-threaded run (`POCL_MAX_PTHREAD_COUNT=1`, extra column in "
+                         "table1.md) BVR's speedup is " + ", ".join(ratio) + ".")
+    tvs = []
+    for name, p in per.items():
+        role = THESIS_ROLE.get(name, "").replace(" (sample)", "")
+        if p["tvs_over_rbdv"]:
+            thesis = THESIS_RBDV_RATIO.get(role)
+            tvs.append(f"{name} (EVIC {p['evic']:.2f}) {p['tvs_over_rbdv']:.2f}"
+                       + (f" (thesis {thesis:.2f})" if thesis else ""))
+    if tvs:
+        lines.append("- **Branch distribution** (TVS time over RBDV time, parallel; above 1 means RBDV is faster): "
+                     + "; ".join(tvs) + ". The thesis saw a gain only on its most complex volume (1.14 on the "
+                     "Engine Block).")
+    evic = sorted(per, key=lambda n: per[n]["evic"])
+    lines.append("- **EVIC order**: " + " < ".join(f"{n} {per[n]['evic']:.2f}" for n in evic)
+                 + "; thesis: Metal Plate 8.2 < Abdomen 16.6 < Engine Block 21.3.")
+    return lines

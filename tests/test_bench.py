@@ -1,0 +1,130 @@
+"""Smoke test of the benchmark suite (``samples/bench.py --quick``): every part on tiny sizes.
+
+Not a timing test: it checks that each part runs, writes its JSON and Markdown,
+and that the numbers hang together (counters, fractions, Pareto front, the
+README's generated block).  The whole run takes a few seconds; the VTK part
+and the plots need ``.venv-bench`` and are skipped here when VTK or matplotlib
+is missing, as they are in the main environment.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytest.importorskip("pyopencl", reason="the bench needs OpenCL (make setup)")
+
+
+def _run(out: Path, *parts: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(ROOT / "samples" / "bench.py"), "--quick", "--out", str(out)]
+    if parts:
+        cmd += ["--only", ",".join(parts)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bench")
+    (out / "README.md").write_text("# Results\n\nHand-written method.\n", encoding="utf-8")
+    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "report"]
+    done = _run(out, *parts)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return out
+
+
+def test_every_part_writes_json(quick_run: Path):
+    for part in ("table1", "single-worker", "sweep", "scaling", "limit", "leaveout", "bench"):
+        data = json.loads((quick_run / f"{part}.json").read_text())
+        assert data, part
+    bench = json.loads((quick_run / "bench.json").read_text())
+    assert {"table1", "sweep", "limit"} <= set(bench["parts"])
+
+
+def test_table1_comes_from_benchmark(quick_run: Path):
+    t1 = json.loads((quick_run / "table1.json").read_text())
+    variants = {r["variant"] for r in t1["runs"]}
+    assert variants == {"BVR", "ERT", "ESS", "TVS", "RBDV", "FAST", "AUTO"}
+    for row in t1["runs"]:
+        assert row["parallel_s"] > 0 and row["sequential_s"] > 0
+        assert row["speedup"] == pytest.approx(row["sequential_s"] / row["parallel_s"])
+    assert "cpu_utilisation" in t1["devices"]["sequential"]
+    assert [a["volume"] for a in t1["auto_vs_best"]] == [v["name"] for v in t1["volumes"]]
+    text = (quick_run / "table1.md").read_text()
+    assert "Machine:" in text and "Device:" in text and "Settings:" in text and "| EVIC |" in text
+
+
+def test_single_thread_worker_ran_with_one_thread(quick_run: Path):
+    single = json.loads((quick_run / "single-worker.json").read_text())
+    assert single["pocl_max_pthread_count"] == "1"
+    assert single["rows"] and all(r["single_thread_s"] > 0 for r in single["rows"])
+
+
+def test_sweep_pareto_and_error_split(quick_run: Path):
+    sweep = json.loads((quick_run / "sweep.json").read_text())
+    vol = sweep["volumes"][0]
+    points = vol["points"]
+    front = [points[i] for i in vol["pareto"]]
+    assert front and [p["parallel_s"] for p in front] == sorted(p["parallel_s"] for p in front)
+    assert all(b["rmse"] < a["rmse"] for a, b in itertools.pairwise(front))
+    d = vol["decomposition"]
+    assert d["samples"]["rmse"] > 0 and d["image_reconstruction"]["rmse"] > 0
+    assert [i["step"] for i in d["integration"]] == [1.0]
+
+
+def test_limit_fractions_use_samples_taken(quick_run: Path):
+    limit = json.loads((quick_run / "limit.json").read_text())
+    t1 = {(r["volume"], r["variant"]): r for r in json.loads((quick_run / "table1.json").read_text())["runs"]}
+    for vol in limit["volumes"]:
+        best = vol["best"]["samples_per_s"]
+        assert best > 0 and vol["best"]["samples"] > 0
+        for f in vol["fractions"]:
+            row = t1[(f["volume"], f["variant"])]
+            assert f["fraction_per_sample"] == pytest.approx(row["samples_taken"] / row["parallel_s"] / best)
+    assert all(e["gb_per_s"] > 0 for e in limit["evic"])
+
+
+def test_limit_kernel_counts_the_variants_samples(quick_run: Path):
+    """sample_only.cl casts the same rays: its sample count equals BVR's samples_taken."""
+    limit = json.loads((quick_run / "limit.json").read_text())
+    t1 = {(r["volume"], r["variant"]): r for r in json.loads((quick_run / "table1.json").read_text())["runs"]}
+    for vol in limit["volumes"]:
+        for mode in vol["modes"]:
+            assert mode["samples"] == t1[(vol["volume"], "BVR")]["samples_taken"], mode["lanes"]
+
+
+def test_leaveout_switches(quick_run: Path):
+    lo = json.loads((quick_run / "leaveout.json").read_text())
+    sw = lo["switches"][0]
+    on, off = (next(r for r in sw["footprint"] if r["on"] is state) for state in (True, False))
+    assert on["rays_launched"] <= off["rays_launched"] == off["pixels"]
+    small, big = (next(r for r in sw["compact_storage"] if r["on"] is state) for state in (True, False))
+    assert small["device_bytes"] < big["device_bytes"]
+    first, second = lo["reuse"][0]["renders"]
+    assert first["uploads"] == 1 and second["uploads"] == 0
+    assert lo["tf_change"][0]["render_after_edit"]["range_builds"] == 0
+
+
+def test_readme_keeps_hand_written_text(quick_run: Path):
+    text = (quick_run / "README.md").read_text()
+    assert text.startswith("# Results\n\nHand-written method.")
+    assert "generated by samples/bench.py: begin" in text and "Shape against the thesis" in text
+    assert "PoCL on the CPU" in text
+    again = _run(quick_run, "report")  # re-running the report replaces the block, never duplicates it
+    assert again.returncode == 0, again.stderr
+    assert (quick_run / "README.md").read_text().count("generated by samples/bench.py: begin") == 1
+
+
+@pytest.mark.skipif(importlib.util.find_spec("vtk") is None, reason="VTK lives in .venv-bench (make bench)")
+def test_vtk_part(tmp_path: Path):
+    done = _run(tmp_path, "vtk")
+    assert done.returncode == 0, done.stderr
+    renders = json.loads((tmp_path / "vtk.json").read_text())["renders"]
+    assert renders and all(r["render_s"] > 0 for r in renders)
