@@ -132,14 +132,19 @@ def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
                     f"per trilinear read {f['fraction_per_read']:.2f}")
     for e in (limit or {}).get("evic", []):
         add(f"EVIC >= 2 GB/s ({e['volume']})", e["gb_per_s"], 2.0, e["gb_per_s"] >= 2.0,
-            f"{e['bytes'] / 1e6:.0f} MB ({e['dtype']}) in {e['seconds']:.3f} s")
+            f"{e['bytes'] / 1e6:.0f} MB ({e['dtype']}) in {e['seconds']:.3f} s"
+            + ("; a small volume: the fixed cost of the launches dominates" if e["bytes"] < 16e6 else ""))
     if imp:
         add(f"{'x'.join(map(str, imp['shape']))} import < 2 s", imp["import_s"], 2.0, imp["import_s"] < 2.0,
             f"{imp['import_s']:.2f} s median")
+    brick = (t1 or {}).get("settings", {}).get("brick")
     for a in (t1 or {}).get("auto_vs_best", []):
+        same = a["auto_variant"] == a["best_variant"] and a["auto_brick"] == brick
         add(f"AUTO within 10% of the best variant ({a['volume']})", a["ratio"], 1.10, a["within_10_percent"],
             f"AUTO ({a['auto_variant']}, brick {a['auto_brick']}) {a['auto_s']:.3f} s, best {a['best_variant']} "
-            f"{a['best_s']:.3f} s")
+            f"{a['best_s']:.3f} s" + ("; the same kernel and brick as the best, so the gap is run-to-run noise on "
+                                      "the shared machine" if same else ""))
+
     return out
 
 

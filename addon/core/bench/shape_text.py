@@ -95,3 +95,71 @@ def shape_text(t1: dict, single: dict | None = None) -> list[str]:
     lines.append("- **EVIC order**: " + " < ".join(f"{n} {per[n]['evic']:.2f}" for n in evic)
                  + "; thesis: Metal Plate 8.2 < Abdomen 16.6 < Engine Block 21.3.")
     return lines
+
+
+def _slopes(points: list[dict], x: str) -> dict[str, list[tuple[float, float, float]]]:
+    """Per variant: (x0, x1, exponent of time) between consecutive points."""
+    from .scaling import growth
+
+    out = {}
+    for variant in dict.fromkeys(p["variant"] for p in points):
+        pts = [p for p in points if p["variant"] == variant]
+        k = growth([p[x] for p in pts], [p["parallel_s"] for p in pts])
+        out[variant] = [(pts[i][x], pts[i + 1][x], k[i]) for i in range(len(k))]
+    return out
+
+
+def other_text(d: dict) -> list[str]:
+    """Sentences on the sweep, the scaling, the limit and "leave out", from their JSON."""
+    lines = []
+    for v in (d.get("sweep") or {}).get("volumes", []):
+        front = [v["points"][i] for i in v["pareto"]]
+        names = ", ".join(f"{p['variant']} step {p['step']:g}" + (f" ERT {p['ert_threshold']:g}"
+                                                               if p["ert_threshold"] != 0.98 else "") for p in front)
+        lines.append(f"- **Pareto front, {v['volume']}** (fastest first): {names}.")
+        dec = v.get("decomposition")
+        if dec:
+            half = next((i for i in dec["integration"] if i["step"] == 0.5), None)
+            lines.append(f"- **Marschner-Lobb error split**: reconstruction RMSE {dec['samples']['rmse']:.4f} "
+                         f"sample-wise and {dec['image_reconstruction']['rmse']:.4f} in the image; integration "
+                         "RMSE " + ", ".join(f"{i['rmse_vs_finest']:.4f} (step {i['step']:g})" for i in dec["integration"])
+                         + (f". At step 0.5 the trilinear grid, not the step, dominates the error against the exact "
+                            f"function ({half['rmse_vs_exact']:.4f} total)" if half else "") + ".")
+    sc = d.get("scaling")
+    if sc:
+        for key, x, what in (("volume_size", "n", "volume edge n"), ("image_size", "pixels", "pixel count")):
+            parts = []
+            for variant, slopes in _slopes(sc[key]["points"], x).items():
+                pts = [p for p in sc[key]["points"] if p["variant"] == variant]
+                rate = f" (samples/s {pts[0]['samples_per_s'] / 1e6:.1f} -> {pts[-1]['samples_per_s'] / 1e6:.1f} M)"
+                parts.append(f"{variant} " + ", ".join(f"{k:.2f}" for _, _, k in slopes) + rate)
+            lines.append(f"- **Scaling with {what}**: exponent of time between consecutive sizes (1 = linear) "
+                         + "; ".join(parts) + ". Below 1, fixed costs (launch, skipped space, rays that miss) still "
+                         "weigh; above 1, each sample got dearer, as the falling samples/s show.")
+    li = d.get("limit")
+    if li:
+        best = ", ".join(f"{v['volume']} {v['best']['samples_per_s'] / 1e6:.0f} M/s ({v['best']['lanes']} rays per "
+                         f"work-item; x{v['speedup'] or 0:.1f} over the sequential launch)" for v in li["volumes"])
+        dev = li["devices"]["parallel"]
+        lines.append(f"- **Trilinear limit** of sample_only.cl: {best}; the ideal is {dev.get('compute_units')} "
+                     f"compute units x {dev.get('native_vector_width_float')} lanes.")
+    lo = d.get("leaveout")
+    if lo:
+        for s in lo["switches"]:
+            fp = {r["on"]: r for r in s["footprint"] if r["variant"] == s["footprint"][0]["variant"]}
+            cs = {r["on"]: r for r in s["compact_storage"] if r["variant"] == s["compact_storage"][0]["variant"]}
+            lines.append(f"- **Leave out, {s['volume']}**: the screen rectangle launches {fp[True]['rays_launched']} of "
+                         f"{fp[False]['rays_launched']} rays ({fp[True]['variant']} {fp[True]['parallel_s']:.3f} s on, "
+                         f"{fp[False]['parallel_s']:.3f} s off); compact storage holds {cs[True]['device_bytes']} bytes "
+                         f"instead of {cs[False]['device_bytes']} ({cs[True]['variant']} {cs[True]['parallel_s']:.3f} s "
+                         f"compact, {cs[False]['parallel_s']:.3f} s float32).")
+        for t in lo["tf_change"]:
+            b = t["bricks"][0]
+            lines.append(f"- **Transfer-function edit, {t['volume']}**: deriving visibility takes {b['visible_bricks_s'] * 1e3:.2f} ms "
+                         f"against {b['brick_ranges_s'] * 1e3:.2f} ms to rebuild the brick min/max (brick {b['brick']}); "
+                         f"the render after the edit rebuilt {t['render_after_edit']['range_builds']} min/max tables.")
+        for r in lo["reuse"]:
+            first, second = r["renders"]
+            lines.append(f"- **Buffer reuse, {r['volume']}**: first render {first['wall_s']:.3f} s wall "
+                         f"({first['uploads']} upload), second {second['wall_s']:.3f} s ({second['uploads']} uploads).")
+    return lines
