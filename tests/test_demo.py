@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,8 +19,12 @@ pytestmark = pytest.mark.blender
 
 def test_demo_writes_everything(tmp_path):
     out = tmp_path / "demo"
+    # A Blender user folder of its own: the session's may hold extensions other tests installed, whose
+    # bundled wheels would shadow this environment's.
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     proc = subprocess.run([sys.executable, str(ROOT / "samples" / "demo.py"), "--out", str(out), "--n", "32",
-                           "--size", "32"], capture_output=True, text=True, timeout=900, cwd=ROOT, check=False)
+                           "--size", "32"], capture_output=True, text=True, timeout=900, cwd=ROOT, check=False,
+                          env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     assert {v["name"] for v in results["volumes"]} == {"engine", "plate", "abdomen"}
@@ -37,7 +42,7 @@ def test_demo_writes_everything(tmp_path):
              "sorted(o.name for o in bpy.data.objects if o.type == 'VOLUME')]))"
              ).format(str(ROOT / "samples"), str(out / "demo.blend"))
     reopened = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=300,
-                              check=False)
+                              check=False, env=env)
     assert reopened.returncode == 0, reopened.stderr[-2000:]
     variants, images, objects = json.loads(reopened.stdout.strip().splitlines()[-1])
     assert variants.count("RBDV") == 3 and len(images) == 18 and objects == ["abdomen", "engine", "plate"]
