@@ -128,7 +128,7 @@ VR_INLINE vf sample_packet(__global const VOXEL_T *vol, const Params *P, vf x, v
     vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
     vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
     vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
-    return c0 + (c1 - c0) * wz;
+    return FINISH_UNIT(c0 + (c1 - c0) * wz, P);
 }
 
 /* A classified packet: colour and optical depth per lane (zero for NaN). */

@@ -7,6 +7,7 @@
  * Build options (set by addon/core/opencl/programs.py, recorded in results):
  *   -DVOXEL_T=float|uchar|ushort|short  storage type of the volume on the device
  *   -DVOXEL_FLOAT=0|1                   1: values are already normalised (NaN kept)
+ *   -DVOXEL_WINDOWED=0|1                1: integer values outside the value range (clamp each voxel)
  *   -DLUT_SIZE=1024                     entries of the (r, g, b, tau) table
  *   -DTVS_TEST_VALUE=0|1                1: the thesis's literal `sample > 0` test
  *   -DLANES=1|4|8                       rays per work-item (lanes.h)
@@ -24,6 +25,9 @@
 #endif
 #ifndef VOXEL_FLOAT
 #define VOXEL_FLOAT 1
+#endif
+#ifndef VOXEL_WINDOWED
+#define VOXEL_WINDOWED 0
 #endif
 #ifndef LUT_SIZE
 #define LUT_SIZE 1024
@@ -110,15 +114,26 @@ VR_INLINE int cast_ray(const Params *P, int px, int py, float3 *o, float3 *d, fl
 
 /* ------------------------------------------------------- step 2: sampling */
 
+/* Integer storage maps to 0..1 with misc.z * raw + misc.w.  When the value
+ * range covers every stored value (VOXEL_WINDOWED=0) the map is affine with
+ * nothing to clamp, so it commutes with interpolation and is applied once per
+ * sample (FINISH_UNIT) instead of once per fetched voxel: 8 fetches, 1 map.
+ * A window narrower than the data clamps each voxel, as the model says. */
 VR_INLINE float to_unit(VOXEL_T raw, const Params *P)
 {
-#if VOXEL_FLOAT
-    return (float)raw;
-#else
+#if !VOXEL_FLOAT && VOXEL_WINDOWED
     float v = (float)raw * P->misc.z + P->misc.w;
     return VR_CLAMP(v, 0.0f, 1.0f);
+#else
+    return (float)raw;
 #endif
 }
+
+#if VOXEL_FLOAT || VOXEL_WINDOWED
+#define FINISH_UNIT(v, P) (v)
+#else
+#define FINISH_UNIT(v, P) ((v) * (P)->misc.z + (P)->misc.w)
+#endif
 
 /* Clamp-to-edge trilinear read at index coordinates (x, y, z), voxel centres
  * at integers.  After clamping the coordinates are >= 0, so truncation is floor;
@@ -139,7 +154,7 @@ VR_INLINE float sample_at(__global const VOXEL_T *vol, const Params *P, float x,
     float c10 = VR_LERP(to_unit(c[sy], P), to_unit(c[sy + sx], P), wx);
     float c01 = VR_LERP(to_unit(c[sz], P), to_unit(c[sz + sx], P), wx);
     float c11 = VR_LERP(to_unit(c[sz + sy], P), to_unit(c[sz + sy + sx], P), wx);
-    return VR_LERP(VR_LERP(c00, c10, wy), VR_LERP(c01, c11, wy), wz);
+    return FINISH_UNIT(VR_LERP(VR_LERP(c00, c10, wy), VR_LERP(c01, c11, wy), wz), P);
 }
 
 VR_INLINE float sample_volume(__global const VOXEL_T *vol, const Params *P, float3 p)

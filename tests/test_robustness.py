@@ -334,3 +334,14 @@ def test_200_renders_do_not_grow_memory(renderer):
         renderer.render(volumes[i % 2], TF, camera, S.with_(step=0.5 + 0.01 * (i % 7)), VARIANTS[i % len(VARIANTS)])
     growth = _rss_mib() - before
     assert growth < 40.0, f"resident memory grew by {growth:.1f} MiB over 200 renders"
+
+
+@pytest.mark.parametrize("window", [None, (60.0, 180.0)])
+def test_integer_storage_with_and_without_a_window(renderer, window):
+    """uint8 stays uint8 on the device; a window narrower than the data clamps each voxel first."""
+    base = shell(24)
+    volume = Volume((base.data * 250).round().astype(np.uint8), value_range=window, name="u8")
+    result = renderer.render(volume, TF, Camera.orbit_volume(volume), S, "BVR")
+    assert result.storage["type"] == "uchar" and result.storage["windowed"] == (window is not None)
+    errors = against_reference(renderer, volume, TF, Camera.orbit_volume(volume), S, VARIANTS)
+    assert max(errors.values()) < 2e-4, errors

@@ -16,8 +16,8 @@ reasons in the results:
 Rules: if any skipping can pay (occupancy below 95% or more than 5%
 transparent voxels) AUTO renders FAST (ERT + ESS + RBDV), else ERT, which has
 no per-sample brick lookup or branch to pay for.  It takes 16-voxel bricks
-when they keep the occupancy within 5 points of 8-voxel bricks (half the
-jumps for nearly the same skipping), else 8.  ERT uses the user's threshold,
+when they keep the occupancy within 1 point of 8-voxel bricks (half the
+jumps for the same skipping), else 8.  ERT uses the user's threshold,
 so AUTO's image is within ERT's bound of BVR's.
 """
 
@@ -36,7 +36,7 @@ OCCUPANCY_LIMIT = 0.95
 #: ... or above this fraction of transparent voxels.
 TRANSPARENT_LIMIT = 0.05
 #: Coarse bricks are taken while their occupancy is within this of the fine ones'.
-COARSE_SLACK = 0.05
+COARSE_SLACK = 0.01
 BRICK_CHOICES = (8, 16)
 
 
@@ -122,6 +122,8 @@ def choose(volume: Volume, table: np.ndarray, basis: RayBasis, ranges_for) -> Au
         variant = "ERT"
         reasons.append(f"{occ8:.0%} of the bricks in view are visible and {transparent:.0%} of the voxels "
                        "transparent: nothing to skip, so no brick lookups or branches")
+    # Measured on the abdomen CT (docs/results): 16-voxel bricks at 72% occupancy against 57% with 8 cost
+    # 1.4x, so coarse bricks are taken only when they skip practically as much.
     brick = 16 if occ16 <= occ8 + COARSE_SLACK else 8
     if variant == "FAST":
         reasons.append(f"bricks of {brick}: occupancy {occ16:.0%} with 16 against {occ8:.0%} with 8")

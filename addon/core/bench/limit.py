@@ -73,7 +73,7 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     """
     cl = renderer.cl
     local = renderer.local_size if local_size == "renderer" else local_size
-    array, cl_type, scale, offset = choose_storage(volume)
+    array, cl_type, scale, offset, windowed = choose_storage(volume)
     mf = cl.mem_flags
     ctx, queue = renderer.context, renderer.queue
     basis = camera.basis(settings.width, settings.height)
@@ -86,7 +86,8 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
     lanes = int(lanes or getattr(renderer, "lanes", 1) or 1)
     notes = []
-    defines = {"VOXEL_T": cl_type, "VOXEL_FLOAT": int(cl_type == "float"), "LUT_SIZE": LUT_SIZE,
+    defines = {"VOXEL_T": cl_type, "VOXEL_FLOAT": int(cl_type == "float"), "VOXEL_WINDOWED": int(windowed),
+               "LUT_SIZE": LUT_SIZE,
                "TVS_TEST_VALUE": 0, "LANES": lanes}
     try:
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")

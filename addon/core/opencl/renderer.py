@@ -69,12 +69,14 @@ def default_lanes(device) -> int:
     return 1
 
 
-def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float]:
-    """The array the device holds, its OpenCL type, and the scale/offset to 0..1.
+def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float, bool]:
+    """The array the device holds, its OpenCL type, the scale/offset to 0..1, and whether it is windowed.
 
     Integer volumes stay integers when a 1-, 2-byte type holds every value
     exactly (a 512^3 uint8 CT needs 128 MiB, not 512 MiB); the kernel maps them
     to 0..1.  Anything else is normalised to float32 on the host, NaN kept.
+    *Windowed* means some stored values fall outside the value range, so the
+    kernel must clamp each voxel before interpolating.
     """
     data = volume.data
     lo, hi = volume.value_range
@@ -84,8 +86,9 @@ def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float]:
         for np_type, cl_type in _INT_STORAGE:
             info = np.iinfo(np_type)
             if info.min <= dmin and dmax <= info.max:
-                return np.ascontiguousarray(data, dtype=np_type), cl_type, scale, -lo * scale
-    return volume.normalized(), "float", 1.0, 0.0
+                windowed = dmin < lo or dmax > hi
+                return np.ascontiguousarray(data, dtype=np_type), cl_type, scale, -lo * scale, windowed
+    return volume.normalized(), "float", 1.0, 0.0, False
 
 
 def _content_key(volume: Volume) -> tuple:
@@ -159,8 +162,8 @@ class Renderer:
         if voxels >= 2**31:
             raise DeviceError(f"volume '{volume.name}' has {voxels} voxels; the kernels index at most 2^31-1: "
                               "downsample or crop it on import")
-        array, cl_type, scale, offset = choose_storage(volume) if self.compact_storage else (
-            volume.normalized(), "float", 1.0, 0.0)
+        array, cl_type, scale, offset, windowed = choose_storage(volume) if self.compact_storage else (
+            volume.normalized(), "float", 1.0, 0.0, False)
         limit = int(self.device.max_mem_alloc_size)
         if array.nbytes > limit:
             raise DeviceError(
@@ -173,7 +176,8 @@ class Renderer:
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
                               "another device") from None
-        storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(volume.data.dtype)}
+        storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(volume.data.dtype),
+                   "windowed": bool(windowed)}
         self._volume = (key, buf, storage, scale, offset)
         self._ranges.clear()
         self._visible.clear()
@@ -274,6 +278,7 @@ class Renderer:
         params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
+                   "VOXEL_WINDOWED": int(storage["windowed"]),
                    "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes}
         built = self.programs.get(self.context, SOURCES[choice.variant if choice else variant], defines)
         kernel = built.kernel
