@@ -280,3 +280,30 @@ def test_benchmark_invoked_headless_runs_in_execute(clean_scene, npy_volume):
     props.repeats, props.sequential = 1, False
     assert bpy.ops.volray.benchmark("INVOKE_DEFAULT") == {"FINISHED"}
     assert clean_scene.volray_results.complete and len(clean_scene.volray_results.runs) == 2
+
+
+def test_kernel_build_failure_reports_the_build_log(clean_scene, npy_volume, monkeypatch):
+    import importlib
+
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    errors = importlib.import_module("bl_ext.dev.volray.addon.core.errors")
+    pool = importlib.import_module("bl_ext.dev.volray.addon.core.opencl.pool")
+
+    def broken(spec=None):
+        raise errors.KernelBuildError("building fast.cl with -DLANES=8 failed:\nfast.cl:3:5: error: use of undeclared "
+                                      "identifier 'shade_packt'")
+
+    monkeypatch.setattr(pool, "parallel_renderer", broken)
+    with pytest.raises(RuntimeError, match=r"(?s)building fast.cl.*undeclared identifier 'shade_packt'"):
+        bpy.ops.volray.render()
+
+
+def test_out_of_range_properties_from_scripts(clean_scene):
+    props = clean_scene.volray
+    props.width = -4  # Blender clamps to the property's limits, as the panel does
+    props.step = 0.0
+    assert props.width == 1 and props.step == pytest.approx(1 / 64)
+    with pytest.raises(TypeError):
+        props.transfer = "no-such-preset"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from ...core.errors import DeviceError, VolrayError
+from ...core.errors import DeviceError, KernelBuildError, VolrayError
 
 log = logging.getLogger(__name__)
 
@@ -20,7 +20,9 @@ def report_error(operator, exc: Exception) -> set[str]:
         message = f"unexpected {type(exc).__name__}: {exc} (see the system console)"
     if isinstance(exc, DeviceError) and "driver" not in message and "device" not in message:
         message += " (install an OpenCL driver or pick another device)"
-    operator.report({"ERROR"}, message.splitlines()[0] if isinstance(exc, VolrayError) else message)
+    # One line per error, except a kernel build failure: its compiler log is what the user needs to see.
+    one_line = isinstance(exc, VolrayError) and not isinstance(exc, KernelBuildError)
+    operator.report({"ERROR"}, message.splitlines()[0] if one_line else message)
     if "\n" in message:
         log.error("%s", message)
     return {"CANCELLED"}
