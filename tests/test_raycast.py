@@ -1,8 +1,8 @@
 """The six variants on PoCL: correct against the float64 reference, equal to BVR, and really skipping.
 
 Tolerances (measured on PoCL 3.0 on the CPU, float32 kernels vs the float64
-reference, 40x40 images): BVR's PSNR is above 116 dB and its largest
-per-channel error below 5e-5 on every structured volume and camera; the tests
+reference, 40x40 images): BVR's PSNR is above 115 dB and its largest
+per-channel error below 6e-5 on every structured volume and camera; the tests
 demand 100 dB and 2e-4.  Accelerated variants equal BVR to 1e-5.
 """
 
