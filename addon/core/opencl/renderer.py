@@ -211,6 +211,8 @@ class Renderer:
         vkey = (rkey, table_key)
         entry = self._visible.get(vkey)
         if entry is None:
+            if len(self._visible) > 32:  # a ramp being edited makes a new table per change: keep the cache small
+                self._visible.clear()
             visible = visible_bricks(ranges, table)
             self.visibility_builds += 1
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
