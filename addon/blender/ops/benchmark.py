@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import bpy
 
-from .common import report_error
+from .common import NeedsVolume, report_error
 from .render import run_benchmark
 
 
@@ -51,7 +51,7 @@ class BenchmarkJob:
         return f"benchmark cancelled after {self.done} of {self.total} variants (not run: {missing})"
 
 
-class VOLRAY_OT_benchmark(bpy.types.Operator):
+class VOLRAY_OT_benchmark(NeedsVolume, bpy.types.Operator):
     """Time every chosen variant sequentially and in parallel and fill the speedup table (Esc cancels)"""
 
     bl_idname = "volray.benchmark"
@@ -61,12 +61,6 @@ class VOLRAY_OT_benchmark(bpy.types.Operator):
     # Plain class attributes, not annotations: Blender reads annotations as operator properties.
     _job = None
     _timer = None
-
-    @classmethod
-    def poll(cls, context):
-        from ..volume_objects import is_volray_volume
-
-        return is_volray_volume(context.active_object)
 
     def _run(self, context, variants, progress=None):
         props = context.scene.volray

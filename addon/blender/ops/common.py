@@ -9,6 +9,16 @@ from ...core.errors import DeviceError, KernelBuildError, VolrayError
 log = logging.getLogger(__name__)
 
 
+class NeedsVolume:
+    """Mixin for operators that work on the active volume object: greyed out without one."""
+
+    @classmethod
+    def poll(cls, context):
+        from ..volume_objects import is_volray_volume
+
+        return is_volray_volume(context.active_object)
+
+
 def report_error(operator, exc: Exception) -> set[str]:
     """Report a domain error as one ERROR line and cancel; log anything unexpected in full."""
     if isinstance(exc, VolrayError):

@@ -4,21 +4,15 @@ from __future__ import annotations
 
 import bpy
 
-from .common import report_error
+from .common import NeedsVolume, report_error
 
 
-class VOLRAY_OT_evic(bpy.types.Operator):
+class VOLRAY_OT_evic(NeedsVolume, bpy.types.Operator):
     """Compute EVIC, the thesis's volume image complexity, for the active volume"""
 
     bl_idname = "volray.evic"
     bl_label = "EVIC"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        from ..volume_objects import is_volray_volume
-
-        return is_volray_volume(context.active_object)
 
     def execute(self, context):
         from ...core.evic import evic

@@ -5,11 +5,11 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty
 
-from .common import image_size, render_settings, report_error
+from .common import NeedsVolume, image_size, render_settings, report_error
 from .render import run_benchmark
 
 
-class VOLRAY_OT_preview(bpy.types.Operator):
+class VOLRAY_OT_preview(NeedsVolume, bpy.types.Operator):
     """Quick FAST render of the active volume at low resolution from the chosen view"""
 
     bl_idname = "volray.preview"
@@ -17,12 +17,6 @@ class VOLRAY_OT_preview(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     size: IntProperty(name="Size", default=192, min=16, max=1024, description="Longer image edge in pixels")
-
-    @classmethod
-    def poll(cls, context):
-        from ..volume_objects import is_volray_volume
-
-        return is_volray_volume(context.active_object)
 
     def execute(self, context):
         props = context.scene.volray

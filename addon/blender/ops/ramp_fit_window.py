@@ -4,21 +4,15 @@ from __future__ import annotations
 
 import bpy
 
-from .common import report_error
+from .common import NeedsVolume, report_error
 
 
-class VOLRAY_OT_ramp_fit_window(bpy.types.Operator):
+class VOLRAY_OT_ramp_fit_window(NeedsVolume, bpy.types.Operator):
     """Set the ramp's data window to the active volume's value range"""
 
     bl_idname = "volray.ramp_fit_window"
     bl_label = "Fit Window to Volume"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        from ..volume_objects import is_volray_volume
-
-        return is_volray_volume(context.active_object)
 
     def execute(self, context):
         from ..volume_objects import voxels_of

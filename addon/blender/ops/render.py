@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .common import camera_for, device_spec, image_size, render_settings, report_error
+from .common import NeedsVolume, camera_for, device_spec, image_size, render_settings, report_error
 
 
 def run_benchmark(context, *, sequential: bool, reference: bool, repeats: int, warmup: int, progress=None,
@@ -30,18 +30,12 @@ def run_benchmark(context, *, sequential: bool, reference: bool, repeats: int, w
     return results
 
 
-class VOLRAY_OT_render(bpy.types.Operator):
+class VOLRAY_OT_render(NeedsVolume, bpy.types.Operator):
     """Render the active volume with the chosen variants into float images"""
 
     bl_idname = "volray.render"
     bl_label = "Render"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        from ..volume_objects import is_volray_volume
-
-        return is_volray_volume(context.active_object)
 
     def execute(self, context):
         try:
