@@ -34,13 +34,18 @@ def _devices(device) -> dict:
 
 
 def table1(plan: Plan, out: Path, device) -> dict:
-    from .tables import auto_vs_best, run_table1, shape
+    from .tables import auto_paired, auto_vs_best, run_table1, shape
 
     vols = _volumes(plan.table_volumes, plan)
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     results = run_table1(vols, settings, {"real": plan.repeats_real, "sample": plan.repeats_sample},
                          device=device, log=_log)
     results["auto_vs_best"] = auto_vs_best(results)
+    by_name = {bv.name: bv.volume for bv in vols}
+    for entry in results["auto_vs_best"]:  # the target is judged on an interleaved, paired measurement
+        entry["paired"] = auto_paired(by_name[entry["volume"]], settings, entry["best_variant"], device)
+        _log(f"  table1: AUTO against {entry['best_variant']} on {entry['volume']}, paired: "
+             f"x{entry['paired']['ratio']:.3f}")
     results["shape"] = shape(results)
     results["missing"] = [n for n in plan.table_volumes if n not in {v.name for v in vols}]
     return results

@@ -140,6 +140,13 @@ def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
     brick = (t1 or {}).get("settings", {}).get("brick")
     for a in (t1 or {}).get("auto_vs_best", []):
         same = a["auto_variant"] == a["best_variant"] and a["auto_brick"] == brick
+        paired = a.get("paired")
+        if paired:  # alternating runs: drift on the shared machine falls on both alike
+            add(f"AUTO within 10% of the best variant ({a['volume']})", paired["ratio"], 1.10, paired["ratio"] <= 1.10,
+                f"AUTO ({a['auto_variant']}, brick {a['auto_brick']}) {paired['auto_s']:.3f} s, best "
+                f"{a['best_variant']} {paired['best_s']:.3f} s, median of {paired['pairs']} alternating pairs "
+                f"(Table 1's separate blocks: x{a['ratio']:.2f})")
+            continue
         add(f"AUTO within 10% of the best variant ({a['volume']})", a["ratio"], 1.10, a["within_10_percent"],
             f"AUTO ({a['auto_variant']}, brick {a['auto_brick']}) {a['auto_s']:.3f} s, best {a['best_variant']} "
             f"{a['best_s']:.3f} s" + ("; the same kernel and brick as the best, so the gap is run-to-run noise on "

@@ -77,6 +77,30 @@ def run_table1(volumes: list[BenchVolume], settings: RenderSettings, repeats: di
     return merged
 
 
+def auto_paired(volume, settings: RenderSettings, best: str, device: str | None = None, pairs: int = 7) -> dict:
+    """AUTO and the best variant timed in alternation on the parallel device.
+
+    Table 1 times each variant in its own block, seconds apart, so drift on a
+    shared machine lands between them; alternating the two, pair by pair, puts
+    the same drift on both.  The ratio is the median of the per-pair ratios.
+    """
+    from ..camera import Camera
+    from ..opencl.pool import parallel_renderer
+    from ..transfer import preset_for
+
+    renderer, _ = parallel_renderer(device)
+    tf, camera = preset_for(volume), Camera.orbit_volume(volume)
+    for variant in (best, "AUTO"):  # builds and uploads out of the way
+        renderer.render(volume, tf, camera, settings, variant)
+    best_s, auto_s = [], []
+    for _ in range(pairs):
+        best_s.append(renderer.render(volume, tf, camera, settings, best).kernel_s)
+        auto_s.append(renderer.render(volume, tf, camera, settings, "AUTO").kernel_s)
+    ratios = [a / b for a, b in zip(auto_s, best_s) if b > 0]
+    return {"pairs": pairs, "best_s": statistics.median(best_s), "auto_s": statistics.median(auto_s),
+            "ratio": statistics.median(ratios)}
+
+
 def auto_vs_best(results: dict) -> list[dict]:
     """Per volume: AUTO's parallel time against the fastest of the six variants, and AUTO's choice."""
     out = []
