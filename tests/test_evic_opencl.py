@@ -236,3 +236,21 @@ def test_bad_options_are_refused():
     with pytest.raises(SettingsError, match="slices"):
         evic_opencl(HAND, slices=0)
     assert evic_opencl(HAND, slices=4).value == evic(HAND, slices=4).value
+
+
+def test_evic_on_device_falls_back_to_numpy_and_says_so(monkeypatch):
+    from addon.core.errors import DeviceError
+    from addon.core.evic import evic
+    from addon.core.opencl import evic_cl, pool
+    from addon.core.phantoms import metal_plate
+
+    volume = metal_plate(32)
+    assert evic_cl.evic_on_device(volume).options["backend"] == "opencl"
+
+    def no_device(spec=None):
+        raise DeviceError("no OpenCL platform found")
+
+    monkeypatch.setattr(pool, "parallel_renderer", no_device)
+    result = evic_cl.evic_on_device(volume)
+    assert result.options["backend"] == "numpy" and "no OpenCL device" in result.options["fallback"]
+    assert result.value == evic(volume).value

@@ -119,10 +119,9 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
     dict
         ``settings``, ``devices``, ``volumes``, ``runs``, ``complete``, ``notes``.
     """
-    from .evic import evic
     from .images import write_png
     from .metrics import image_error
-    from .opencl.evic_cl import evic_opencl
+    from .opencl.evic_cl import evic_on_device
     from .opencl.pool import parallel_renderer, sequential_renderer
     from .reference import render_reference
     from .transfer import preset_for
@@ -144,11 +143,7 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
     for volume in volumes:
         tf = transfer(volume) if callable(transfer) else (preset_for(volume) if transfer == "auto" else resolve(transfer))
         cam = camera(volume) if callable(camera) else (camera or Camera.orbit_volume(volume))
-        options = dict(evic_options or {})
-        if options.get("order", "voxel") == "voxel":  # the OpenCL kernel: 50x numpy's speed, same counts
-            ev = evic_opencl(volume, device=parallel.device, context=parallel.context, **options)
-        else:
-            ev = evic(volume, **options)
+        ev = evic_on_device(volume, config.device, **(evic_options or {}))
         results["volumes"].append({**volume.summary(), "evic": float(ev.value), "evic_options": ev.options,
                                    "transfer_function": tf.name, "camera": cam.to_dict()})
         reference = None

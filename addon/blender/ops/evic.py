@@ -15,11 +15,12 @@ class VOLRAY_OT_evic(NeedsVolume, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ...core.evic import evic
+        from ...core.opencl.evic_cl import evic_on_device
         from ..volume_objects import voxels_of
+        from .common import device_spec
 
         try:
-            result = evic(voxels_of(context.active_object))
+            result = evic_on_device(voxels_of(context.active_object), device_spec(context, context.scene.volray))
         except Exception as exc:  # noqa: BLE001
             return report_error(self, exc)
         props = context.scene.volray

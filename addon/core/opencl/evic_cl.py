@@ -283,3 +283,24 @@ class _Runner:
             changes += int(c.sum())
             valid += int(v.sum())
         return changes, valid
+
+
+def evic_on_device(volume, device_spec: str | None = None, **options) -> EvicResult:
+    """EVIC for callers that just want the number: the OpenCL kernel on the parallel device.
+
+    Sample order, or no usable OpenCL device, falls back to the numpy
+    reference (the same counts), and ``options["fallback"]`` says why.
+    """
+    from ..errors import DeviceError
+    from ..evic import evic
+    from .pool import parallel_renderer
+
+    if options.get("order", "voxel") != "voxel":
+        return evic(volume, **options)
+    try:
+        renderer, _ = parallel_renderer(device_spec)
+    except DeviceError as exc:
+        result = evic(volume, **options)
+        result.options.update(backend="numpy", fallback=f"no OpenCL device: {exc}")
+        return result
+    return evic_opencl(volume, device=renderer.device, context=renderer.context, **options)
