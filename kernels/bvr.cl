@@ -8,10 +8,10 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(vol, P, x, y, z);
+        vf s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, s);
         taken += COUNT(live);
-        Weight w = shade_packet(vol, P, x, y, z, c, &k);
+        Weight w = shade_packet(G, P, x, y, z, c, &k);
         shaded += COUNT(live);
         composite_packet(&acc, w, c.tau, live);
         i = live ? i + 1 : i;

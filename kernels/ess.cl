@@ -8,19 +8,19 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vi bx, by, bz;
-        vi seen = brick_packet(P, visible, x, y, z, &bx, &by, &bz);
+        Region r;
+        vi seen = region_packet(G, P, visible, x, y, z, &r);
         vi skip = live & MASK(seen == 0);
         if (any_lane(skip)) {
-            i = skip_packet(P, &k, bx, by, bz, i, skip);
+            i = skip_packet(P, &k, &r, i, skip);
             skipped += COUNT(skip);
         }
         vi work = live & ~skip;
         if (any_lane(work)) {
-            vf s = sample_packet(vol, P, x, y, z);
+            vf s = sample_packet(G, P, x, y, z);
             Colour c = classify_packet(lut, s);
             taken += COUNT(work);
-            Weight w = shade_packet(vol, P, x, y, z, c, &k);
+            Weight w = shade_packet(G, P, x, y, z, c, &k);
             shaded += COUNT(work);
             composite_packet(&acc, w, c.tau, work);
             i = work ? i + 1 : i;

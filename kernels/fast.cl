@@ -9,22 +9,22 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vi bx, by, bz;
-        vi seen = brick_packet(P, visible, x, y, z, &bx, &by, &bz);
+        Region r;
+        vi seen = region_packet(G, P, visible, x, y, z, &r);
         vi skip = live & MASK(seen == 0);
         if (any_lane(skip)) {
-            i = skip_packet(P, &k, bx, by, bz, i, skip);
+            i = skip_packet(P, &k, &r, i, skip);
             skipped += COUNT(skip);
         }
         vi work = live & ~skip;
         if (any_lane(work)) {
-            vf s = sample_packet(vol, P, x, y, z);
+            vf s = sample_packet(G, P, x, y, z);
             Colour c = classify_packet(lut, s);
             taken += COUNT(work);
             vi lit = work & MASK(VISIBLE_P(s, c));
             Weight w;
             if (any_lane(lit)) {
-                w = keep_weight(shade_packet(vol, P, x, y, z, c, &k), lit);
+                w = keep_weight(shade_packet(G, P, x, y, z, c, &k), lit);
                 shaded += COUNT(lit);
             } else {
                 w = no_weight();

@@ -98,38 +98,34 @@ VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
     return k;
 }
 
-/* Lane-wise gather of voxels, mapped to 0..1. */
-VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
+/* The region empty space skipping tests for each lane: lower corner and edge in index coordinates. */
+typedef struct { vf x, y, z, size; } Region;
+
+/* Where the voxels are: the dense box or the sparse atlas.  Each header defines
+ * Grid, sample_packet (the trilinear read) and region_packet (the region a point
+ * lies in for empty space skipping, and whether it is visible). */
+#if LAYOUT_SPARSE
+#include "sparse.h"
+#else
+#include "dense.h"
+#endif
+
+/* Next sample index of every lane in mask m past its region (see skip_region). */
+VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i, vi m)
 {
-    uvi i;
-    uvf r;
-    i.v = index;
-    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
-    return r.v;
+    uvi ui, out;
+    uvf ox, oy, oz, dx, dy, dz, t0, lx, ly, lz, size;
+    ui.v = i;
+    ox.v = k->ox; oy.v = k->oy; oz.v = k->oz; dx.v = k->dx; dy.v = k->dy; dz.v = k->dz; t0.v = k->t0;
+    lx.v = r->x; ly.v = r->y; lz.v = r->z; size.v = r->size;
+    for (int l = 0; l < LANES; ++l) {
+        out.a[l] = skip_region(P, (float3)(lx.a[l], ly.a[l], lz.a[l]), size.a[l],
+                               (float3)(ox.a[l], oy.a[l], oz.a[l]), (float3)(dx.a[l], dy.a[l], dz.a[l]),
+                               t0.a[l], ui.a[l]);
+    }
+    return m ? out.v : i;
 }
 
-/* Clamp-to-edge trilinear read of a packet of points (see sample_at). */
-VR_INLINE vf sample_packet(__global const VOXEL_T *vol, const Params *P, vf x, vf y, vf z)
-{
-    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
-    x = vmin(vmax(x, F0), (vf)(nx - 1));
-    y = vmin(vmax(y, F0), (vf)(ny - 1));
-    z = vmin(vmax(z, F0), (vf)(nz - 1));
-    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    vf wx = x - TO_VF(ix), wy = y - TO_VF(iy), wz = z - TO_VF(iz);
-    vi sx = ix + 1 < nx ? V1 : V0;
-    vi sy = iy + 1 < ny ? (vi)(nx) : V0;
-    vi sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
-    vi b = (iz * ny + iy) * nx + ix;
-    vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + sx);
-    vf c010 = gather(vol, P, b + sy), c110 = gather(vol, P, b + sy + sx);
-    vf c001 = gather(vol, P, b + sz), c101 = gather(vol, P, b + sz + sx);
-    vf c011 = gather(vol, P, b + sz + sy), c111 = gather(vol, P, b + sz + sy + sx);
-    vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
-    vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
-    vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
-    return FINISH_UNIT(c0 + (c1 - c0) * wz, P);
-}
 
 /* A classified packet: colour and optical depth per lane (zero for NaN). */
 typedef struct { vf r, g, b, tau; } Colour;
@@ -149,14 +145,13 @@ VR_INLINE Colour classify_packet(__global const float4 *lut, vf s)
 /* Shading weight (premultiplied lit colour, opacity) of every lane (see shade). */
 typedef struct { vf r, g, b, a; } Weight;
 
-VR_INLINE Weight shade_packet(__global const VOXEL_T *vol, const Params *P, vf x, vf y, vf z, Colour c,
-                              const Packet *k)
+VR_INLINE Weight shade_packet(Grid *G, const Params *P, vf x, vf y, vf z, Colour c, const Packet *k)
 {
-    vf gx = (sample_packet(vol, P, x + 1.0f, y, z) - sample_packet(vol, P, x - 1.0f, y, z))
+    vf gx = (sample_packet(G, P, x + 1.0f, y, z) - sample_packet(G, P, x - 1.0f, y, z))
             * (P->spacing.w / (2.0f * P->spacing.x));
-    vf gy = (sample_packet(vol, P, x, y + 1.0f, z) - sample_packet(vol, P, x, y - 1.0f, z))
+    vf gy = (sample_packet(G, P, x, y + 1.0f, z) - sample_packet(G, P, x, y - 1.0f, z))
             * (P->spacing.w / (2.0f * P->spacing.y));
-    vf gz = (sample_packet(vol, P, x, y, z + 1.0f) - sample_packet(vol, P, x, y, z - 1.0f))
+    vf gz = (sample_packet(G, P, x, y, z + 1.0f) - sample_packet(G, P, x, y, z - 1.0f))
             * (P->spacing.w / (2.0f * P->spacing.z));
     vf g2 = gx * gx + gy * gy + gz * gz;
     vi bad = g2 != g2;                         /* a NaN neighbour: no normal */
@@ -214,37 +209,6 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
 #define VISIBLE_P(s, c) ((c).tau > 0.0f)
 #endif
 
-/* Brick of every lane's point, and whether it is visible. */
-VR_INLINE vi brick_packet(const Params *P, __global const uchar *visible, vf x, vf y, vf z,
-                          vi *bx, vi *by, vi *bz)
-{
-    float inv = 1.0f / (float)P->rect.z;
-    vi qx = TO_VI((x + 0.5f) * inv), qy = TO_VI((y + 0.5f) * inv), qz = TO_VI((z + 0.5f) * inv);
-    *bx = qx < 0 ? V0 : (qx > P->bricks.x - 1 ? (vi)(P->bricks.x - 1) : qx);
-    *by = qy < 0 ? V0 : (qy > P->bricks.y - 1 ? (vi)(P->bricks.y - 1) : qy);
-    *bz = qz < 0 ? V0 : (qz > P->bricks.z - 1 ? (vi)(P->bricks.z - 1) : qz);
-    uvi b;
-    b.v = (*bz * P->bricks.y + *by) * P->bricks.x + *bx;
-    uvi seen;
-    for (int l = 0; l < LANES; ++l) seen.a[l] = visible[b.a[l]];
-    return seen.v;
-}
-
-/* Next sample index of every lane in mask m past its brick (see skip_brick). */
-VR_INLINE vi skip_packet(const Params *P, const Packet *k, vi bx, vi by, vi bz, vi i, vi m)
-{
-    uvi ux, uy, uz, ui, out;
-    uvf ox, oy, oz, dx, dy, dz, t0;
-    ux.v = bx; uy.v = by; uz.v = bz; ui.v = i;
-    ox.v = k->ox; oy.v = k->oy; oz.v = k->oz; dx.v = k->dx; dy.v = k->dy; dz.v = k->dz; t0.v = k->t0;
-    for (int l = 0; l < LANES; ++l) {
-        int3 b = (int3)(ux.a[l], uy.a[l], uz.a[l]);
-        out.a[l] = skip_brick(P, b, (float3)(ox.a[l], oy.a[l], oz.a[l]), (float3)(dx.a[l], dy.a[l], dz.a[l]),
-                              t0.a[l], ui.a[l]);
-    }
-    return m ? out.v : i;
-}
-
 VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4 *counters, int gx, int gy,
                             AccumP a, vi taken, vi shaded, vi skipped, vi stopped)
 {
@@ -264,6 +228,8 @@ VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4
 #define PACKET_PROLOGUE                                                        \
     const Params PP = P_in;                                                    \
     const Params *P = &PP;                                                     \
+    Grid GG = grid_init(vol, index);                                           \
+    Grid *G = &GG;                                                             \
     int gx = get_global_id(0) * LANES, gy = get_global_id(1);                  \
     if (gx >= P->rect.x || gy >= P->rect.y) return;                            \
     Packet k = cast_packet(P, gx, gy);                                         \

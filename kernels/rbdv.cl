@@ -8,13 +8,13 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(vol, P, x, y, z);
+        vf s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, s);
         taken += COUNT(live);
         vi lit = live & MASK(VISIBLE_P(s, c));
         Weight w;
         if (any_lane(lit)) {
-            w = keep_weight(shade_packet(vol, P, x, y, z, c, &k), lit);
+            w = keep_weight(shade_packet(G, P, x, y, z, c, &k), lit);
             shaded += COUNT(lit);
         } else {
             w = no_weight();

@@ -53,7 +53,7 @@ __kernel void sample_only(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(vol, P, x, y, z);
+        vf s = sample_packet(G, P, x, y, z);
         sum = live ? sum + s : sum;
         taken += COUNT(live);
         i = live ? i + 1 : i;

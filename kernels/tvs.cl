@@ -8,13 +8,13 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(vol, P, x, y, z);
+        vf s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, s);
         taken += COUNT(live);
         vi lit = live & MASK(VISIBLE_P(s, c));
         Weight w;
         if (any_lane(lit)) {
-            w = shade_packet(vol, P, x, y, z, c, &k);
+            w = shade_packet(G, P, x, y, z, c, &k);
             shaded += COUNT(lit);
             composite_packet(&acc, w, c.tau, lit);
         }

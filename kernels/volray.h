@@ -11,6 +11,7 @@
  *   -DLUT_SIZE=1024                     entries of the (r, g, b, tau) table
  *   -DTVS_TEST_VALUE=0|1                1: the thesis's literal `sample > 0` test
  *   -DLANES=1|4|8                       rays per work-item (lanes.h)
+ *   -DLAYOUT_SPARSE=0|1                 0: one dense box (dense.h); 1: brick atlas and index (sparse.h)
  */
 /* No fused multiply-adds: a packet and a single ray then round identically,
  * so the 1-lane sequential baseline and the 8-lane parallel build give the
@@ -35,6 +36,9 @@
 #ifndef TVS_TEST_VALUE
 #define TVS_TEST_VALUE 0
 #endif
+#ifndef LAYOUT_SPARSE
+#define LAYOUT_SPARSE 0
+#endif
 
 /* Only float4/int4 members: the host mirrors this with a numpy dtype and no
  * member ever needs padding, on any device. */
@@ -54,6 +58,8 @@ typedef struct {
     int4 image;      /* width, height, rect x0, rect y0 */
     int4 rect;       /* rect width, rect height, brick size, unused */
     int4 bricks;     /* bricks along x, y, z; unused */
+    int4 lead;       /* sparse: grid voxels before the box's first voxel along x, y, z; unused */
+    int4 cells;      /* sparse: cells along x, y, z; w: entries of the top table (blocks follow) */
 } Params;
 
 typedef struct {
@@ -228,32 +234,20 @@ VR_INLINE void to_index(const Params *P, float3 o, float3 d, float3 *o_idx, floa
     *d_idx = d / P->spacing.xyz;
 }
 
-/* Brick holding index point p (bricks cover [bB - 1/2, (b+1)B - 1/2)).
- * Truncation is floor here: a negative quotient above -1 clamps to brick 0 anyway. */
-VR_INLINE int brick_at(const Params *P, float3 p, int3 *b)
-{
-    float inv = 1.0f / (float)P->rect.z;
-    int bx = (int)((p.x + 0.5f) * inv), by = (int)((p.y + 0.5f) * inv), bz = (int)((p.z + 0.5f) * inv);
-    b->x = VR_CLAMP(bx, 0, P->bricks.x - 1);
-    b->y = VR_CLAMP(by, 0, P->bricks.y - 1);
-    b->z = VR_CLAMP(bz, 0, P->bricks.z - 1);
-    return (b->z * P->bricks.y + b->y) * P->bricks.x + b->x;
-}
-
-/* Exit distance of one axis of brick b (inf when the ray is parallel to it). */
-VR_INLINE float brick_exit(float o, float d, float lo, float size)
+/* Exit distance of one axis of a region [lo, lo + size) (inf when the ray is parallel to it). */
+VR_INLINE float region_exit(float o, float d, float lo, float size)
 {
     if (d == 0.0f) return INFINITY;
     return ((d > 0.0f ? lo + size : lo) - o) / d;
 }
 
-/* First sample index past brick b, never going backwards. */
-VR_INLINE int skip_brick(const Params *P, int3 b, float3 o_idx, float3 d_idx, float t0, int i)
+/* First sample index past the cube [lo, lo + size) of index space, never going backwards
+ * (a sample inside the region is past it only once the ray has left it). */
+VR_INLINE int skip_region(const Params *P, float3 lo, float size, float3 o_idx, float3 d_idx, float t0, int i)
 {
-    float size = (float)P->rect.z;
-    float tx = brick_exit(o_idx.x, d_idx.x, b.x * size - 0.5f, size);
-    float ty = brick_exit(o_idx.y, d_idx.y, b.y * size - 0.5f, size);
-    float tz = brick_exit(o_idx.z, d_idx.z, b.z * size - 0.5f, size);
+    float tx = region_exit(o_idx.x, d_idx.x, lo.x, size);
+    float ty = region_exit(o_idx.y, d_idx.y, lo.y, size);
+    float tz = region_exit(o_idx.z, d_idx.z, lo.z, size);
     float t = VR_MIN(tx, VR_MIN(ty, tz));
     float steps = (t - t0) / P->origin.w - 0.5f;
     int next = (int)steps;
@@ -269,8 +263,11 @@ VR_INLINE void write_pixel(const Params *P, __global float4 *out, __global int4 
     counters[gy * P->rect.x + gx] = count;
 }
 
+/* vol: the dense box, or the sparse atlas; index: the sparse index (one unused int when dense);
+ * visible: per brick (dense) or per slot (sparse). */
 #define KERNEL_ARGS                                                            \
-    __global const VOXEL_T *vol, __global const float4 *lut, const Params P_in, \
+    __global const VOXEL_T *vol, __global const int *index,                    \
+    __global const float4 *lut, const Params P_in,                             \
     __global const uchar *visible, __global float4 *out, __global int4 *counters
 
 #endif /* VOLRAY_H */

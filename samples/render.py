@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ert", type=float, default=0.98, help="ERT opacity threshold (default 0.98)")
     parser.add_argument("--brick", type=int, default=8, help="ESS brick edge in voxels (default 8)")
     parser.add_argument("--tvs-test", choices=("opacity", "value"), default="opacity")
+    parser.add_argument("--layout", choices=("auto", "dense", "sparse"), default="auto",
+                        help="device layout: the volume's own (auto, AUTO measures), the whole box, or the brick atlas")
     parser.add_argument("--transfer", default="auto", help="preset name, JSON file, or 'auto'")
     parser.add_argument("--camera", default="orbit:30,20",
                         help="orbit:AZIMUTH,ELEVATION[,DISTANCE] or PX,PY,PZ:TX,TY,TZ[:FOV] (world units)")
@@ -112,7 +114,8 @@ def main(argv: list[str]) -> int:
 
     try:
         settings = RenderSettings(width=args.size[0], height=args.size[1], step=args.step,
-                                  ert_threshold=args.ert, brick=args.brick, tvs_test=args.tvs_test)
+                                  ert_threshold=args.ert, brick=args.brick, tvs_test=args.tvs_test,
+                                  layout=args.layout)
         config = BenchmarkConfig(variants=[args.variants], settings=settings, repeats=args.repeats,
                                  sequential=args.sequential, reference=args.reference, device=args.device)
         camera = parse_camera(args.camera, args.projection, args.fov)

@@ -40,7 +40,7 @@ def test_dense_scene_gets_ert(renderer):
     result = renderer.render(volume, tf, Camera.orbit_volume(volume), S, "AUTO")
     assert result.auto["variant"] == "ERT"
     assert result.auto["measured"]["transparent_fraction"] == 0.0
-    assert "nothing to skip" in result.auto["reasons"][0]
+    assert any("nothing to skip" in reason for reason in result.auto["reasons"])
 
 
 def test_bricks_outside_the_frustum_are_not_counted(renderer):

@@ -93,7 +93,9 @@ def test_vdb_is_referenced_directly_and_left_untouched(cache, modules):
     assert listing(cache) == {}, "a .vdb must not be converted into the cache folder"
     assert digest(path) == before
     vol = modules("blender.volume_objects").voxels_of(obj)
-    assert vol.data.shape == (112, 222, 111)
+    # read as its bricks: the box (111 x 222 x 112, 2.8% of it active) is never made dense
+    assert vol.layout == "sparse" and vol.shape_xyz == (111, 222, 112)
+    assert vol.stored_bricks < vol.box_bricks
 
 
 def test_nan_voxels_are_counted_reported_and_render_transparent(cache, capfd):
@@ -121,7 +123,7 @@ def test_double_grid_imports(cache, modules):
 
     obj = import_ok(bpy, data_file("vdb/smoke_double.vdb"))
     vol = modules("blender.volume_objects").voxels_of(obj)
-    assert vol.data.dtype == np.float64 and vol.data.shape == (64, 64, 128)
+    assert vol.dtype == np.float64 and vol.shape_xyz[::-1] == (64, 64, 128) and vol.layout == "sparse"
     assert listing(cache) == {}
 
 
@@ -136,14 +138,14 @@ def test_same_named_grids_are_chosen_by_index(cache, modules):
     for index in (1, 0, 2):
         obj = import_ok(bpy, path, grid_index=index)
         assert obj["volray_grid_index"] == index and obj.data.grids.active_index == index
-        shapes[index] = objects.voxels_of(obj).data.shape
+        shapes[index] = objects.voxels_of(obj).shape_xyz[::-1]
         lo, hi = grids[index]["bbox"]
         assert shapes[index] == tuple(int(hi[a] - lo[a] + 1) for a in (2, 1, 0))
     assert shapes[1] != shapes[0], "index 1 is a different grid"
     # Read again from the file (a new session has no voxels in memory): the same grid comes back.
     objects.forget_voxels()
     obj = next(o for o in bpy.data.objects if o.get("volray_grid_index") == 1)
-    assert objects.voxels_of(obj).data.shape == shapes[1]
+    assert objects.voxels_of(obj).shape_xyz[::-1] == shapes[1]
     assert listing(cache) == {}
 
 
@@ -297,4 +299,4 @@ def test_a_volume_object_blender_made_renders_too(cache, modules):
     bpy.context.collection.objects.link(obj)
     objects = modules("blender.volume_objects")
     assert objects.is_volray_volume(obj)
-    assert objects.voxels_of(obj).data.shape == (64, 64, 128)
+    assert objects.voxels_of(obj).shape_xyz[::-1] == (64, 64, 128)

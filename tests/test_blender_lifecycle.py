@@ -138,4 +138,4 @@ def test_unregister_drops_cached_voxels(blender, tmp_path):
     finally:
         addon_utils.enable(blender, default_set=True)
     vol = objects.voxels_of(bpy.context.active_object)  # read back from the cached .vdb
-    assert vol.data.shape == (8, 8, 8) and float(vol.data.max()) == 511.0
+    assert vol.shape_xyz == (8, 8, 8) and vol.value_range[1] == 511.0

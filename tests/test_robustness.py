@@ -178,15 +178,11 @@ def test_empty_or_flat_arrays_are_refused():
         Volume(np.zeros((2, 2, 2), np.float32), spacing=(1.0, 0.0, 1.0))
 
 
-def test_volume_larger_than_the_device_allows_names_the_limit(renderer, monkeypatch):
-    class Small:  # the real device with a small allocation limit
-        def __getattr__(self, name):
-            return 1 << 20 if name == "max_mem_alloc_size" else getattr(renderer.device, name)
-
-    small = Renderer(renderer.device)
-    small.device = Small()
+def test_volume_larger_than_the_device_allows_names_the_limit(renderer):
+    small = Renderer(renderer.device, max_alloc_bytes=1 << 20)  # the real device with a small allocation limit
     volume = Volume(np.zeros((64, 64, 128), np.float32))  # 2 MiB
-    with pytest.raises(DeviceError, match=r"allows 1 MiB.*downsample on import, crop, or pick another device"):
+    with pytest.raises(DeviceError, match=r"box of 128x64x64 voxels\) needs 2 MiB .* allows 1 MiB.*"
+                                          r"downsample on import, crop, or pick another device"):
         small.render(volume, TF, Camera.orbit_volume(volume), S, "BVR")
 
 

@@ -1,4 +1,7 @@
-"""OpenVDB access: module lookup, dense reads of real files, lossless writes, clear refusals.
+"""OpenVDB access: module lookup, sparse and dense reads of real files, lossless writes, clear refusals.
+
+Every read that checks voxels reads the file both ways (:func:`read_both`): the sparse read,
+made dense, must equal the dense read exactly.
 
 The whole module is skipped where no OpenVDB Python module exists (bpy below 4.4 from PyPI);
 tests of the real files also skip when ``../shared/data`` is absent (a fresh clone).
@@ -27,6 +30,23 @@ if not vdb_io.has_openvdb():
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "vdb"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real test files absent: {DATA}")
+
+
+def read_both(path, **options) -> Volume:
+    """Read ``path`` as bricks and densely; the two must hold the same voxels.  Returns the dense read."""
+    dense = read_volume(path, layout="dense", **options)
+    sparse = read_volume(path, **options)
+    assert sparse.layout == "sparse" and dense.layout == "dense"
+    back = sparse.to_dense()
+    assert back.data.dtype == dense.data.dtype and back.data.shape == dense.data.shape
+    np.testing.assert_array_equal(back.data, dense.data)
+    assert sparse.value_range == dense.value_range and sparse.nonfinite_count == dense.nonfinite_count
+    assert sparse.origin == dense.origin and sparse.spacing == dense.spacing and sparse.name == dense.name
+    for key in ("grid", "grid_index", "grid_class", "value_type", "active_bbox", "active_voxels", "background",
+                "nan_count", "inf_count", "levelset", "note", "format", "shape_zyx", "dtype"):
+        assert sparse.info.get(key) == dense.info.get(key), key
+    assert sparse.info["read"]["stored_bricks"] == sparse.stored_bricks
+    return dense
 
 
 def structured(shape=(6, 7, 9), dtype=np.float32) -> np.ndarray:
@@ -58,7 +78,7 @@ def test_roundtrip_identical_array_spacing_origin(tmp_path):
     vol = Volume(data, spacing=(0.5, 2.0, 1.25), origin=(-3.0, 4.5, 10.0), name="aniso")
     path = tmp_path / "rt.vdb"
     write_vdb(vol, path, {"key": "abc", "scale": 1.5, "count": 7, "flag": True, "vec": (1.0, 2.0, 3.0)})
-    back = read_vdb(path)
+    back = read_both(path)
     assert back.data.shape == data.shape and back.data.dtype == np.float32
     assert back.data.flags.c_contiguous
     np.testing.assert_array_equal(back.data, data)
@@ -95,7 +115,7 @@ def test_any_layout_or_dtype_writes_the_same_voxels(tmp_path, order):
         "bool": base > 40,
     }[order]
     write_vdb(Volume(data), tmp_path / "v.vdb")
-    back = read_vdb(tmp_path / "v.vdb")
+    back = read_both(tmp_path / "v.vdb")
     np.testing.assert_array_equal(back.data, np.asarray(data, dtype=np.float32))
 
 
@@ -107,7 +127,7 @@ def test_nan_written_as_zero_and_counted(tmp_path):
     assert vol.nonfinite_count == 2
     write_vdb(vol, tmp_path / "nan.vdb")
     assert np.isnan(vol.data[3, 3, 3])  # the caller's array is untouched
-    back = read_vdb(tmp_path / "nan.vdb")
+    back = read_both(tmp_path / "nan.vdb")
     assert back.data[3, 3, 3] == 0 and back.data[2, 2, 4] == 0 and back.nonfinite_count == 0
     assert vdb_metadata(tmp_path / "nan.vdb")["volray_nonfinite_voxels"] == 2
 
@@ -115,7 +135,7 @@ def test_nan_written_as_zero_and_counted(tmp_path):
 @pytest.mark.parametrize("shape", [(1, 1, 1), (4, 4, 4)])
 def test_constant_zero_volume_keeps_its_box(tmp_path, shape):
     write_vdb(Volume(np.zeros(shape, np.float32), origin=(1, 2, 3)), tmp_path / "z.vdb")
-    back = read_vdb(tmp_path / "z.vdb")
+    back = read_both(tmp_path / "z.vdb")
     assert back.data.shape == shape and not back.data.any() and back.origin == (1.0, 2.0, 3.0)
 
 
@@ -162,7 +182,7 @@ def test_vector_grid_refused_and_int_grid_read(tmp_path):
     vdb.write(path, [vec, ints])
     with pytest.raises(ReaderError, match="vector grid"):
         read_vdb(path, grid="vel")
-    labels = read_vdb(path)  # no density, no fog volume: the first scalar grid
+    labels = read_both(path)  # no density, no fog volume: the first scalar grid
     assert labels.info["grid"] == "labels" and labels.data.dtype == np.int32
     assert labels.data.shape == (4, 3, 2) and labels.data[3, 2, 1] == 24
 
@@ -214,7 +234,7 @@ def test_damage_is_refused_before_openvdb_sees_it(tmp_path, valid_vdb, kind, mat
         read_volume(path)
 
 
-def test_far_too_sparse_box_refused(tmp_path):
+def test_far_too_sparse_box_refused_dense_and_read_as_bricks(tmp_path):
     vdb = vdb_io.openvdb_module()
     grid = vdb.FloatGrid()
     access = grid.getAccessor()
@@ -223,7 +243,12 @@ def test_far_too_sparse_box_refused(tmp_path):
     grid.name = "density"
     vdb.write(str(tmp_path / "sparse.vdb"), grid)
     with pytest.raises(ReaderError, match="too sparse"):
-        read_volume(tmp_path / "sparse.vdb")
+        read_volume(tmp_path / "sparse.vdb", layout="dense")
+    bricks = read_volume(tmp_path / "sparse.vdb")
+    assert bricks.shape_xyz == (401, 401, 401) and bricks.nbytes < 1 << 20
+    # the two voxels and the bricks whose + apron reaches them (the 7 low neighbours of the far one)
+    assert bricks.stored_bricks <= 1 + 8
+    assert bricks.values_at(np.array([0, 400, 1]), np.array([0, 400, 1]), np.array([0, 400, 1])).tolist() == [1, 1, 0]
 
 
 @pytest.fixture(scope="module")
@@ -263,7 +288,7 @@ def test_fuzz_only_reader_errors(tmp_path, valid_vdb, data):
 # ---------------------------------------------------------------- real files
 @needs_data
 def test_smoke1_density():
-    vol = read_volume(DATA / "smoke1.vdb")
+    vol = read_both(DATA / "smoke1.vdb")
     assert vol.data.shape == (112, 222, 111)  # active box 111 x 222 x 112 (x, y, z)
     assert vol.data.dtype == np.float32 and vol.data.flags.c_contiguous
     np.testing.assert_allclose(vol.spacing, [0.476190476] * 3, rtol=1e-6)
@@ -278,7 +303,7 @@ def test_smoke1_density():
 
 @needs_data
 def test_hydrogen_nan_counted_and_negatives_kept():
-    vol = read_volume(DATA / "hydrogen_nan.vdb")
+    vol = read_both(DATA / "hydrogen_nan.vdb")
     assert vol.info["grid"] == "posdensity"  # no 'density': the first fog volume
     assert vol.data.shape == (81, 81, 81)
     assert vol.nonfinite_count == 1 and vol.info["nan_count"] == 1
@@ -288,7 +313,7 @@ def test_hydrogen_nan_counted_and_negatives_kept():
 
 @needs_data
 def test_double_grid_stays_float64():
-    vol = read_volume(DATA / "smoke_double.vdb")
+    vol = read_both(DATA / "smoke_double.vdb")
     assert vol.data.dtype == np.float64 and vol.info["value_type"] == "double"
     assert vol.data.shape == (64, 64, 128)
 
@@ -303,10 +328,10 @@ def test_same_names_listed_and_chosen_by_index():
         2,
     ]
     assert grids[1]["active_voxels"] == 2222 and grids[1]["bbox"] == [[-9, -13, -9], [9, 5, 12]]
-    second = read_volume(path, index=1)
+    second = read_both(path, index=1)
     assert second.info["grid_index"] == 1 and second.data.shape == (22, 19, 19)
     assert np.count_nonzero(second.data) <= 2222
-    default = read_volume(path)
+    default = read_both(path)
     assert default.info["grid_index"] == 0 and "pass index" in default.info["note"]
     assert read_volume(path, grid="density", index=2).info["active_voxels"] == 803
     with pytest.raises(ReaderError, match="no index 3"):
@@ -320,7 +345,7 @@ def test_level_set_refused_then_converted():
     path = DATA / "levelset_sphere.vdb"
     with pytest.raises(ReaderError, match="level set.*levelset='inside'"):
         read_volume(path)
-    vol = read_volume(path, levelset="inside")
+    vol = read_both(path, levelset="inside")
     assert vol.data.shape == (125, 125, 125) and vol.info["levelset"] == "inside"
     assert vol.data[62, 62, 62] == 1.0 and vol.data[0, 0, 0] == 0.0
     assert vol.value_range == (0.0, 1.0)

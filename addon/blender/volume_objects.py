@@ -2,7 +2,9 @@
 
 Blender cannot hand Python the voxels of a volume grid, so each object
 remembers its VDB file and grid in custom properties, and the voxels are read
-through the core (and kept in memory for the session).
+through the core (and kept in memory for the session).  A ``.vdb`` is read as
+its bricks (:class:`~..core.sparse.SparseVolume`): memory follows the active
+voxels, not the box.
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ import bpy
 
 from ..core.errors import VolrayError
 from ..core.importing import ImportPlan
+from ..core.sparse import SparseVolume
 from ..core.volume import Volume
 from .preferences import PACKAGE, preferences
 
 #: Voxels of the objects rendered this session, keyed by (file, grid name, grid index); the index tells
 #: apart grids with the same name (Houdini writes several "density" grids to one file).
-_VOXELS: dict[tuple[str, str, int], Volume] = {}
+_VOXELS: dict[tuple[str, str, int], Volume | SparseVolume] = {}
 
 
 def cache_dir(context) -> Path:
@@ -98,7 +101,7 @@ def active_grid_name(data) -> str:
     return "density"
 
 
-def voxels_of(obj) -> Volume:
+def voxels_of(obj) -> Volume | SparseVolume:
     """The voxels of a volume object, read once per session."""
     if not is_volray_volume(obj):
         raise VolrayError("the active object is not a volume: import one with Volray or select a volume object")

@@ -19,6 +19,11 @@ no per-sample brick lookup or branch to pay for.  It takes 16-voxel bricks
 when they keep the occupancy within 1 point of 8-voxel bricks (half the
 jumps for the same skipping), else 8.  ERT uses the user's threshold,
 so AUTO's image is within ERT's bound of BVR's.
+
+Before that, with the settings' layout ``"auto"``, AUTO picks the device layout
+(:func:`choose_layout`): the sparse brick atlas for large, mostly constant boxes
+and for boxes too large to hold dense, the dense box otherwise.  On the sparse
+layout bricks are 8^3 and occupancy is measured over the box's voxels.
 """
 
 from __future__ import annotations
@@ -38,6 +43,10 @@ TRANSPARENT_LIMIT = 0.05
 #: Coarse bricks are taken while their occupancy is within this of the fine ones'.
 COARSE_SLACK = 0.01
 BRICK_CHOICES = (8, 16)
+#: The sparse layout is taken below this fraction of stored bricks ...
+SPARSE_OCCUPANCY = 0.25
+#: ... in boxes of at least this many voxels (about 320^3); smaller boxes render faster dense.
+SPARSE_MIN_BOX = 1 << 25
 
 
 @dataclass
@@ -49,8 +58,55 @@ class AutoChoice:
     measured: dict
     reasons: list[str] = field(default_factory=list)
 
+    layout: str = "dense"
+
     def to_dict(self) -> dict:
-        return {"variant": self.variant, "brick": self.brick, "measured": self.measured, "reasons": self.reasons}
+        return {"variant": self.variant, "brick": self.brick, "layout": self.layout, "measured": self.measured,
+                "reasons": self.reasons}
+
+    def absorb_layout(self, choice: LayoutChoice) -> None:
+        """Put AUTO's layout decision in front of its variant reasons."""
+        self.layout = choice.layout
+        self.measured = {**choice.measured, **self.measured}
+        self.reasons = choice.reasons + self.reasons
+
+
+@dataclass
+class LayoutChoice:
+    """Dense or sparse on the device, what was measured and why."""
+
+    layout: str
+    measured: dict
+    reasons: list[str] = field(default_factory=list)
+
+
+def choose_layout(volume, max_alloc_bytes: int) -> LayoutChoice:
+    """Dense box or sparse atlas for ``volume``, from its size and the fraction of bricks the atlas stores.
+
+    Measured on PoCL (``docs/results/sparse.md``): the sparse layout's index lookups cost about
+    15% per sample, so a box that fits the caches renders faster dense whatever its occupancy;
+    on a large, mostly empty box the sparse layout wins (it jumps empty space a 128^3 cell at a
+    time where the dense one steps through every 8^3 brick) and holds a fraction of the memory.
+    """
+    from .sparse import DENSIFY_LIMIT, constant_fraction
+
+    occupancy = volume.occupancy if volume.layout == "sparse" else 1.0 - constant_fraction(volume)
+    box = volume.voxel_count
+    measured = {"stored_brick_fraction": occupancy, "box_voxels": box}
+    dense_bytes = box * 4  # float32, the widest device storage
+    limit = DENSIFY_LIMIT if volume.layout == "sparse" else 2**31 - 1
+    if box > limit or dense_bytes > max_alloc_bytes:
+        reason = (f"sparse layout: a dense box of {box} voxels ({dense_bytes / 2**20:.0f} MiB as float) does not "
+                  f"fit (limit {min(limit, max_alloc_bytes // 4)} voxels); {occupancy:.1%} of its bricks are stored")
+        return LayoutChoice("sparse", measured, [reason])
+    if occupancy < SPARSE_OCCUPANCY and box >= SPARSE_MIN_BOX:
+        reason = (f"sparse layout: {occupancy:.1%} of the bricks vary in a box of {box} voxels (at least "
+                  f"{SPARSE_MIN_BOX}): empty space is jumped a cell at a time")
+        return LayoutChoice("sparse", measured, [reason])
+    why = (f"only {box} voxels (below {SPARSE_MIN_BOX})" if box < SPARSE_MIN_BOX
+           else f"{occupancy:.0%} of the bricks vary (at least {SPARSE_OCCUPANCY:.0%})")
+    reason = f"dense layout: {why}, so the sparse index lookups (about 15% per sample) would not pay"
+    return LayoutChoice("dense", measured, [reason])
 
 
 def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tuple[int, int, int]) -> np.ndarray:
@@ -84,7 +140,7 @@ def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tupl
     return (inside | behind).transpose(2, 1, 0)
 
 
-def choose(volume: Volume, table: np.ndarray, basis: RayBasis, ranges_for) -> AutoChoice:
+def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool = False) -> AutoChoice:
     """Pick the variant and brick size for one render.
 
     Parameters
@@ -97,11 +153,15 @@ def choose(volume: Volume, table: np.ndarray, basis: RayBasis, ranges_for) -> Au
         The render's rays.
     ranges_for : callable
         ``ranges_for(brick)`` gives the brick min/max table (cached by the renderer).
+    exact : bool
+        The device holds float32 values (see :func:`~.bricks.visible_bricks`).
     """
+    if volume.layout == "sparse":
+        return _choose_sparse(volume, table, ranges_for(8), exact)
     measured: dict = {}
     for brick in BRICK_CHOICES:
         ranges = ranges_for(brick)
-        visible = visible_bricks(ranges, table).astype(bool)
+        visible = visible_bricks(ranges, table, exact).astype(bool)
         in_view = bricks_in_view(basis, volume, brick, visible.shape)
         seen = int(in_view.sum())
         measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
@@ -131,23 +191,76 @@ def choose(volume: Volume, table: np.ndarray, basis: RayBasis, ranges_for) -> Au
     return AutoChoice(variant=variant, brick=brick, measured=measured, reasons=reasons)
 
 
+def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool) -> AutoChoice:
+    """AUTO on the sparse layout: bricks are 8^3; FAST unless nothing can be skipped."""
+    visible = visible_bricks(ranges, table, exact).astype(bool)
+    voxels = volume.slot_voxels()
+    fraction = float(voxels[visible].sum() / max(1, voxels.sum()))
+    stored = volume.stored_bricks
+    transparent, opacity = _value_statistics_sparse(volume, table, voxels)
+    measured = {"visible_voxel_fraction": fraction, "stored_bricks": stored, "box_bricks": volume.box_bricks,
+                "stored_bricks_visible": int(visible[:stored].sum()), "transparent_fraction": transparent,
+                "mean_opacity": opacity}
+    reasons = []
+    if fraction < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
+        variant = "FAST"
+        if fraction < OCCUPANCY_LIMIT:
+            reasons.append(f"{fraction:.1%} of the box's voxels lie in visible bricks: empty space skipping pays, "
+                           "a brick or a whole invisible cell at a time")
+        if transparent > TRANSPARENT_LIMIT:
+            reasons.append(f"{transparent:.0%} of the voxels are transparent: transparent voxel skipping pays")
+    else:
+        variant = "ERT"
+        reasons.append(f"{fraction:.0%} of the voxels lie in visible bricks and {transparent:.0%} are transparent: "
+                       "nothing to skip, so no brick lookups or branches")
+    reasons.append(f"early termination on: mean opacity per step {opacity:.3f} of the non-transparent voxels")
+    return AutoChoice(variant=variant, brick=8, measured=measured, reasons=reasons, layout="sparse")
+
+
 def _value_statistics(volume: Volume, table: np.ndarray) -> tuple[float, float]:
     """Fraction of finite voxels classified transparent, and mean opacity of the others.
 
     From a histogram with one bin per table entry, so the cost is one pass
     over the voxels and nothing per render beyond it.
     """
-    size = len(table)
     values = volume.data
     step = max(1, round((values.size / 4e6) ** (1 / 3)))  # a 4-million-voxel subsample is plenty
     sample = values[::step, ::step, ::step]
-    lo, hi = volume.value_range
+    return _histogram_statistics(_bins(sample, volume.value_range, len(table)), table)
+
+
+def _value_statistics_sparse(volume, table: np.ndarray, voxels: np.ndarray) -> tuple[float, float]:
+    """:func:`_value_statistics` of a sparse volume: stored voxels (subsampled) and constants by voxel count."""
+    size = len(table)
+    stored = volume.stored_bricks
+    counts = np.zeros(size, dtype=np.float64)
+    if stored:
+        step = max(1, round(stored * 512 / 4e6))
+        part = _bins(volume.atlas[::step, :8, :8, :8], volume.value_range, size)
+        counts += part * (voxels[:stored].sum() / max(1, part.sum()))
+    if len(volume.constants):
+        unit = np.clip((volume.constants.astype(np.float64) - volume.value_range[0])
+                       * (1.0 / (volume.value_range[1] - volume.value_range[0])
+                          if volume.value_range[1] > volume.value_range[0] else 0.0), 0.0, 1.0)
+        finite = np.isfinite(unit)
+        counts += np.bincount(np.rint(unit[finite] * (size - 1)).astype(np.int64),
+                              weights=voxels[stored:][finite].astype(np.float64), minlength=size)
+    return _histogram_statistics(counts, table)
+
+
+def _bins(values: np.ndarray, value_range, size: int) -> np.ndarray:
+    """Histogram of finite values over the table's entries."""
+    lo, hi = value_range
     scale = 1.0 / (hi - lo) if hi > lo else 0.0
-    unit = np.clip((sample.astype(np.float64) - lo) * scale, 0.0, 1.0)
+    unit = np.clip((values.astype(np.float64) - lo) * scale, 0.0, 1.0)
     unit = unit[np.isfinite(unit)]
-    if unit.size == 0:
+    return np.bincount(np.rint(unit * (size - 1)).astype(np.int64), minlength=size).astype(np.float64)
+
+
+def _histogram_statistics(counts: np.ndarray, table: np.ndarray) -> tuple[float, float]:
+    """Transparent fraction and mean opacity of the rest, from a histogram over the table's entries."""
+    if counts.sum() == 0:
         return 1.0, 0.0
-    counts = np.bincount(np.rint(unit * (size - 1)).astype(np.int64), minlength=size)
     tau = table[:, 3].astype(np.float64)
     clear = tau <= 0
     transparent = float(counts[clear].sum() / counts.sum())

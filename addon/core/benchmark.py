@@ -100,7 +100,7 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
 
     Parameters
     ----------
-    volumes : list of Volume
+    volumes : list of Volume or SparseVolume
         What to render.
     config : BenchmarkConfig
         What to measure.
@@ -171,7 +171,8 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
                    "rmse": None, "max_abs_error": None, "psnr_db": None, "image": None,
                    **{k: result.counters[k] for k in ("samples_taken", "samples_shaded", "bricks_skipped",
                                                       "rays_terminated", "rays_launched")},
-                   "storage": result.storage["type"], "build_options": result.build_options,
+                   "storage": result.storage["type"], "layout": result.layout,
+                   "build_options": result.build_options,
                    "rect": list(result.rect)}
             if result.auto is not None:
                 row["auto"] = result.auto

@@ -2,6 +2,9 @@
 
 The min/max table depends only on the volume and the brick size, so it is built
 once; visibility is re-derived from it whenever the transfer function changes.
+Dense volumes have one range per brick of the box (padded by a voxel on each
+side); sparse volumes one per slot, over the slot's 9^3 values, which are all a
+trilinear read from that slot can touch.
 """
 
 from __future__ import annotations
@@ -37,6 +40,41 @@ def _padded_reduce(values: np.ndarray, brick: int, reduce) -> np.ndarray:
     return out
 
 
+def _normalized_range(lo: np.ndarray, hi: np.ndarray, value_range) -> np.ndarray:
+    """Raw (min, max) mapped to the normalised axis (monotonic, so endpoint by endpoint), float32."""
+    vlo, vhi = value_range
+    scale = 1.0 / (vhi - vlo) if vhi > vlo else 0.0
+    ranges = np.stack([lo.astype(np.float64), hi.astype(np.float64)], axis=-1)
+    ranges = np.clip((ranges - vlo) * scale, 0.0, 1.0)
+    return ranges.astype(np.float32)
+
+
+def slot_ranges(volume) -> np.ndarray:
+    """Normalised value range of every slot of a sparse volume (stored bricks, then constants).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N + K, 2)`` float32 (min, max); NaN where a slot holds no finite value.
+    """
+    atlas = volume.atlas.reshape(len(volume.atlas), -1)
+    lo = np.empty(len(atlas) + len(volume.constants), dtype=atlas.dtype)
+    hi = np.empty_like(lo)
+    floating = np.issubdtype(atlas.dtype, np.floating)
+    step = 4096  # bricks per chunk: bounded temporaries
+    for start in range(0, len(atlas), step):
+        part = atlas[start:start + step]
+        if floating and not np.isfinite(part).all():
+            part = np.where(np.isfinite(part), part, np.nan)  # fmin/fmax skip NaN; Inf must not count either
+        lo[start:start + len(part)] = np.fmin.reduce(part, axis=1)
+        hi[start:start + len(part)] = np.fmax.reduce(part, axis=1)
+    constants = volume.constants
+    if floating:
+        constants = np.where(np.isfinite(constants), constants, np.nan)
+    lo[len(atlas):] = hi[len(atlas):] = constants
+    return _normalized_range(lo, hi, volume.value_range)
+
+
 def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
     """Normalised value range of every brick, padded by one voxel for trilinear reads.
 
@@ -56,35 +94,51 @@ def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
     raw = volume.data
     if np.issubdtype(raw.dtype, np.floating) and volume.nonfinite_count:
         raw = np.where(np.isfinite(raw), raw, np.nan)  # fmin/fmax skip NaN; Inf must not count either
-    lo = _padded_reduce(raw, brick, np.fmin).astype(np.float64)
-    hi = _padded_reduce(raw, brick, np.fmax).astype(np.float64)
-    # Normalisation is monotonic, so the range maps through it endpoint by endpoint.
-    vlo, vhi = volume.value_range
-    scale = 1.0 / (vhi - vlo) if vhi > vlo else 0.0
-    ranges = np.stack([lo, hi], axis=-1)
-    ranges = np.clip((ranges - vlo) * scale, 0.0, 1.0)
-    return ranges.astype(np.float32)
+    lo = _padded_reduce(raw, brick, np.fmin)
+    hi = _padded_reduce(raw, brick, np.fmax)
+    return _normalized_range(lo, hi, volume.value_range)
 
 
-def visible_bricks(ranges: np.ndarray, table: np.ndarray) -> np.ndarray:
+def visible_bricks(ranges: np.ndarray, table: np.ndarray, exact: bool = False) -> np.ndarray:
     """Which bricks any sample inside could be visible in, under a step table.
 
     A brick is visible when a table entry that a value in its range can
-    interpolate from (with one entry of margin) has optical depth above zero.
+    interpolate from has optical depth above zero.  The kernel's float32
+    interpolation may land an ulp outside the exact range, which matters only
+    next to an entry edge, so the range is widened by a hundredth of an entry
+    and the entry above its top is always included.
+
+    Parameters
+    ----------
+    exact : bool
+        The device holds normalised float32 values, so a brick whose range is a single value
+        is sampled as exactly that value (every lerp of equal corners is exact): it reads the
+        entries the kernel's own ``classify`` reads for it, and no more.  A constant
+        background of 0 is then invisible under a table whose opacity starts at 0, however
+        steeply it rises after.  Off (integer storage, mapped to 0..1 in float32 per sample),
+        constant bricks get the margin too.
 
     Returns
     -------
     numpy.ndarray
-        ``uint8`` array of shape ``ranges.shape[:3]``, 1 for visible.
+        ``uint8`` array of shape ``ranges.shape[:-1]``, 1 for visible.
     """
     size = len(table)
     positive = np.concatenate([[0], np.cumsum(table[:, 3] > 0)])
     lo = ranges[..., 0]
     hi = ranges[..., 1]
     empty = np.isnan(lo)
-    # One entry of margin each side: the kernel's float32 interpolation may land
-    # an ulp outside the exact range, which matters only next to an entry edge.
-    i0 = (np.floor(np.nan_to_num(lo) * (size - 1)).astype(np.int64) - 1).clip(0, size - 1)
-    i1 = (np.ceil(np.nan_to_num(hi) * (size - 1)).astype(np.int64) + 1).clip(0, size - 1)
+    flo = np.nan_to_num(lo).astype(np.float64) * (size - 1)
+    fhi = np.nan_to_num(hi).astype(np.float64) * (size - 1)
+    i0 = np.floor(flo - 1e-2).astype(np.int64).clip(0, size - 1)
+    i1 = (np.floor(fhi + 1e-2).astype(np.int64) + 1).clip(0, size - 1)
+    if exact:
+        # classify(): f = s * (LUT_SIZE - 1) in float32, i = (int) f, entries i and i + 1 (weight f - i).
+        point = (lo == hi) & ~empty
+        f32 = np.nan_to_num(lo).astype(np.float32) * np.float32(size - 1)
+        k = np.minimum(f32.astype(np.int64), size - 2)
+        upper = np.where(f32 - k.astype(np.float32) != 0, k + 1, k)
+        i0 = np.where(point, k, i0)
+        i1 = np.where(point, upper, i1)
     visible = (positive[i1 + 1] - positive[i0]) > 0
     return np.where(empty, 0, visible).astype(np.uint8)

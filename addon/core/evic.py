@@ -16,17 +16,20 @@ literal algorithm is not invariant to an offset (see ``docs/evic.md``).
 Counting is exact on integer data: the comparison ``diff > mean`` is done in integer arithmetic
 (``diff > floor(sum / count)`` is the same test for an integer ``diff``), and the three intensity
 choices differ only by an offset and a positive scale, so every count is computed in offset units
-and never rounded.  Float data is summed in float64 (pairwise), never float32.
+and never rounded.  Float data is summed exactly too (:class:`ExactSum`) and the mean rounded
+once, so the threshold does not depend on the order of the sum: a sparse volume
+(:mod:`evic_sparse`), which visits its voxels brick by brick, gets the dense result exactly.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
 from .errors import SettingsError, VolumeError
-from .volume import Volume
+from .volume import BoxGeometry, Volume
 
 #: Intensity choices: data units, shifted so the minimum is 0, or normalised with the value range.
 INTENSITIES = ("normalized", "raw", "shifted")
@@ -77,6 +80,54 @@ class EvicResult:
         return out
 
 
+class ExactSum:
+    """The exact sum of float64 values, independent of their order.
+
+    Each value is ``m * 2**e`` with an integer mantissa ``|m| < 2**53`` (``numpy.frexp``);
+    mantissas are added per exponent as integers (split in 26-bit halves so that float64
+    ``bincount`` sums of up to 2^24 values stay exact), and the bins are combined in Python
+    integers.  :meth:`mean` rounds once.
+    """
+
+    _CHUNK = 1 << 24
+
+    def __init__(self) -> None:
+        self._bins: dict[int, int] = {}
+        self._extra = Fraction(0)
+
+    def add(self, values: np.ndarray) -> None:
+        """Add finite float64 ``values`` (any shape)."""
+        flat = np.asarray(values, dtype=np.float64).reshape(-1)
+        for start in range(0, flat.size, self._CHUNK):
+            part = flat[start:start + self._CHUNK]
+            mantissa, exponent = np.frexp(part)
+            m = (mantissa * 2.0**53).astype(np.int64)  # exact: |mantissa| < 1 has 53 bits
+            high = m >> 26
+            low = m - (high << 26)  # 0 <= low < 2**26
+            e0 = int(exponent.min()) if part.size else 0
+            index = exponent - e0
+            sums_high = np.bincount(index, weights=high.astype(np.float64))
+            sums_low = np.bincount(index, weights=low.astype(np.float64))
+            for k in np.flatnonzero((sums_high != 0) | (sums_low != 0)):
+                e = e0 + int(k)
+                self._bins[e] = self._bins.get(e, 0) + (int(sums_high[k]) << 26) + int(sums_low[k])
+
+    def add_repeated(self, value: float, times: int) -> None:
+        """Add ``value`` ``times`` times (a constant brick or tile)."""
+        self._extra += Fraction(float(value)) * int(times)
+
+    def total(self) -> Fraction:
+        """The exact sum."""
+        total = self._extra
+        for e, m in self._bins.items():
+            total += Fraction(m) * (Fraction(2) ** (e - 53))
+        return total
+
+    def mean(self, count: int) -> float:
+        """The exact mean over ``count`` values, rounded once to float64."""
+        return float(self.total() / count)
+
+
 def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = False, wrap_rows: bool = True,
          order: str = "voxel", samples: np.ndarray | None = None, slices: int | None = None) -> EvicResult:
     """Estimate the volume image complexity.
@@ -117,13 +168,19 @@ def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = F
     options = {"intensities": intensities, "absolute": bool(absolute), "wrap_rows": bool(wrap_rows), "order": order}
     volume = None
     if volume_or_array is not None:
-        volume = volume_or_array if isinstance(volume_or_array, Volume) else Volume(volume_or_array, name="array")
+        volume = (volume_or_array if isinstance(volume_or_array, BoxGeometry)
+                  else Volume(volume_or_array, name="array"))
     if order == "samples":
         return _evic_samples(volume, samples, intensities, absolute, slices, options)
     if volume is None:
         raise VolumeError("EVIC in voxel order needs a volume")
     if samples is not None:
         raise SettingsError("EVIC samples are only used with order='samples'")
+    if volume.layout == "sparse":
+        from .evic_sparse import evic_sparse
+
+        return evic_sparse(volume, intensities=intensities, absolute=absolute, wrap_rows=wrap_rows, slices=slices,
+                           options=options)
     data = volume.data
     data_lo, data_hi = _finite_range(data)
     offset, scale, clip = _units(volume, intensities, data_lo, data_hi)
@@ -149,8 +206,9 @@ def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = F
             np.clip(vals, clip[0], clip[1], out=vals)  # NaN stays NaN
         return vals - offset
 
-    # Pass 1: the mean, summed exactly (Python int) or in float64 per chunk.
+    # Pass 1: the mean, summed exactly (Python int, or ExactSum for floats).
     total, count = 0, 0
+    exact = ExactSum()
     for z0 in range(0, data.shape[0], chunk):
         vals = block(z0)
         if split_sum:
@@ -161,14 +219,16 @@ def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = F
             count += vals.size
         else:
             finite = ~np.isnan(vals)
-            total += float(vals.sum(where=finite))
+            exact.add(vals[finite])
             count += int(np.count_nonzero(finite))
     nan_excluded = data.size - count
     slices = slices or data.shape[0]
     if count == 0:
         return EvicResult(0.0, float("nan"), 0, slices, 0, nan_excluded, 0, options)
     # For integer diffs, diff > total / count  <=>  diff > floor(total / count): exact, no rounding.
-    cut = total // count if integer else total / count
+    # Float diffs are compared with the exact mean rounded once.
+    mean = total / count if integer else exact.mean(count)  # exact ratio of Python ints, rounded once
+    cut = total // count if integer else mean
 
     # Pass 2: count the pairs, carrying the last voxel of each chunk into the next when rows wrap.
     changes, pairs, skipped = 0, 0, 0
@@ -183,8 +243,7 @@ def evic(volume_or_array, *, intensities: str = "normalized", absolute: bool = F
             diff = np.diff(vals.reshape(-1, nx), axis=1)
         c, p, s = _count(diff, cut, absolute, integer)
         changes, pairs, skipped = changes + c, pairs + p, skipped + s
-    threshold = (total / count) * scale  # exact ratio of Python ints, rounded once
-    return EvicResult(changes / slices, threshold, changes, slices, pairs, nan_excluded, skipped, options)
+    return EvicResult(changes / slices, mean * scale, changes, slices, pairs, nan_excluded, skipped, options)
 
 
 def _units(volume: Volume, intensities: str, data_lo: float, data_hi: float
@@ -217,6 +276,13 @@ def _finite_range(data: np.ndarray) -> tuple[float, float]:
         if part.size:
             lo, hi = min(lo, float(part.min())), max(hi, float(part.max()))
     return (lo, hi) if lo <= hi else (0.0, 0.0)
+
+
+def _sparse_range(volume) -> tuple[float, float]:
+    """Finite minimum and maximum of a sparse volume's box."""
+    from .sparse import _finite_range as sparse_range
+
+    return sparse_range(volume.atlas, volume.constants)
 
 
 def _integral(*values: float) -> bool:
@@ -252,7 +318,7 @@ def _evic_samples(volume: Volume | None, samples, intensities: str, absolute: bo
         lo, hi = volume.value_range
         vals = lo + vals * (hi - lo)  # back to data units
         if intensities == "shifted":
-            vals = vals - _finite_range(volume.data)[0]
+            vals = vals - (_finite_range(volume.data) if volume.layout == "dense" else _sparse_range(volume))[0]
     vals = np.where(np.isfinite(vals), vals, np.nan)
     finite = ~np.isnan(vals)
     count = int(np.count_nonzero(finite))

@@ -25,8 +25,8 @@ class ImportPlan:
 
     Attributes
     ----------
-    volume : Volume
-        The voxels as read (kept in memory for rendering).
+    volume : Volume or SparseVolume
+        The voxels as read (kept in memory for rendering); a ``.vdb`` gives its bricks.
     vdb_path : Path
         The file the Blender volume datablock points at.
     grid : str
@@ -55,8 +55,13 @@ def content_hash(volume: Volume, options: dict) -> str:
     file under the same name would never be seen.
     """
     h = hashlib.blake2b(digest_size=10)
-    h.update(np.ascontiguousarray(volume.data).tobytes())
-    h.update(json.dumps([volume.data.shape, str(volume.data.dtype), volume.spacing, volume.origin,
+    if volume.layout == "sparse":
+        for part in (volume.atlas, volume.constants, volume.coords, volume.top, volume.blocks):
+            h.update(np.ascontiguousarray(part).tobytes())
+        h.update(json.dumps([volume.lead], default=str).encode())
+    else:
+        h.update(np.ascontiguousarray(volume.data).tobytes())
+    h.update(json.dumps([list(volume.shape_xyz[::-1]), str(volume.dtype), volume.spacing, volume.origin,
                          options], sort_keys=True, default=str).encode())
     return h.hexdigest()
 

@@ -122,8 +122,9 @@ def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, setting
 
     Parameters
     ----------
-    volume : Volume
-        The scalar grid; normalised with its value range, non-finite voxels NaN.
+    volume : Volume or SparseVolume
+        The scalar grid; normalised with its value range, non-finite voxels NaN.  A sparse
+        volume is made dense first (see :meth:`~.sparse.SparseVolume.to_dense` for the limit).
     table : numpy.ndarray
         ``(L, 4)`` step table ``(r, g, b, tau)`` from ``TransferFunction.step_table`` for
         ``settings.step``.
@@ -144,6 +145,8 @@ def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, setting
         When some ray needs more than ``settings.max_steps`` samples.
     """
     lut = _check_table(table)
+    if volume.layout == "sparse":
+        volume = volume.to_dense()  # the reference reads a dense box: small volumes only (tests, sweeps)
     last_entry = len(lut) - 1
     sampler = _Trilinear(volume.normalized())
     spacing = np.asarray(volume.spacing, dtype=np.float64)

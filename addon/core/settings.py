@@ -27,6 +27,9 @@ MAX_STEPS_LIMIT = 1 << 20
 #: Largest image edge in pixels.
 MAX_IMAGE_EDGE = 16384
 
+#: Device layouts: the volume's own (AUTO measures and picks), the whole box, or the brick atlas.
+LAYOUTS: tuple[str, ...] = ("auto", "dense", "sparse")
+
 
 @dataclass(frozen=True)
 class ShadingSettings:
@@ -67,6 +70,12 @@ class RenderSettings:
         Lighting constants.
     max_steps : int
         Upper bound of samples per ray.
+    layout : {"auto", "dense", "sparse"}
+        How the volume is held on the device: ``"dense"`` the whole box, ``"sparse"`` an atlas
+        of its non-constant bricks (``docs/model.md``).  ``"auto"``: a variant renders the
+        volume in its own layout (a file's dense array dense, a ``.vdb``'s bricks sparse)
+        and AUTO chooses from the measured occupancy.  Converting costs a pass over the data
+        once per renderer.
     """
 
     width: int = 256
@@ -77,6 +86,7 @@ class RenderSettings:
     tvs_test: str = "opacity"
     shading: ShadingSettings = ShadingSettings()
     max_steps: int = MAX_STEPS_LIMIT
+    layout: str = "auto"
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -91,6 +101,8 @@ class RenderSettings:
             raise SettingsError(f"brick size must be a positive integer; got {self.brick!r}")
         if self.tvs_test not in ("opacity", "value"):
             raise SettingsError(f"tvs_test must be 'opacity' or 'value'; got {self.tvs_test!r}")
+        if self.layout not in LAYOUTS:
+            raise SettingsError(f"layout must be one of {', '.join(LAYOUTS)}; got {self.layout!r}")
         if not isinstance(self.max_steps, int) or not (1 <= self.max_steps <= MAX_STEPS_LIMIT):
             raise SettingsError(f"max_steps must be an integer from 1 to {MAX_STEPS_LIMIT}; got {self.max_steps!r}")
 

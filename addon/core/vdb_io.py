@@ -1,4 +1,4 @@
-"""OpenVDB files: list grids, read one grid densely, write a fog volume for Blender.
+"""OpenVDB files: list grids, read one grid (as its bricks, or densely), write a fog volume for Blender.
 
 This is the only module that touches OpenVDB's Python module, whose name and
 availability changed across Blender versions (``pyopenvdb`` before 4.4,
@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 
 import numpy as np
 
-from .errors import ReaderError
+from .errors import ReaderError, VolumeError
 from .readers._common import check_file, check_voxels, describe, guarded, make_volume, value_range
 from .readers.vdb_layout import check_layout
 from .readers.vdb_select import SCALAR_TYPES, choose_grid, refuse_grid
+from .sparse import CELL, CELL_BRICKS, MAX_EDGE, Assembler, SparseVolume, replicate_outside
 from .volume import Volume
 
 #: Metadata names OpenVDB sets itself; a caller's value would clash.
@@ -35,6 +37,7 @@ _RESERVED = (
     "is_saved_as_half_float",
 )
 _LEVELSET = ("refuse", "inside")
+_LAYOUTS = ("sparse", "dense")
 #: A box may hold up to 2^24 voxels however sparse; beyond that it must be at least 1/64 active.
 _SPARSE_BOX = 1 << 24
 _SPARSE_RATIO = 64
@@ -166,8 +169,9 @@ def read_vdb(
     index: int | None = None,
     levelset: str = "refuse",
     name: str | None = None,
-) -> Volume:
-    """Read one scalar grid of a ``.vdb`` file as a dense volume over its active bounding box.
+    layout: str = "sparse",
+) -> Volume | SparseVolume:
+    """Read one scalar grid of a ``.vdb`` file over its active bounding box.
 
     Parameters
     ----------
@@ -185,23 +189,35 @@ def read_vdb(
         linear ramp across the surface.
     name : str, optional
         Volume name; defaults to the grid name.
+    layout : {"sparse", "dense"}
+        ``"sparse"`` (default): a :class:`~.sparse.SparseVolume` of the grid's non-constant
+        bricks, read cell by cell (128^3 voxels, OpenVDB's lower nodes) without ever
+        allocating the box.  ``"dense"``: a :class:`Volume` of the whole active box (refused
+        when the box is far larger than its active voxels).  Both hold the same values.
 
     Returns
     -------
-    Volume
+    Volume or SparseVolume
         Spacing is the transform's voxel size, origin the world position of the
         active box's first voxel.  ``info`` holds ``grid``, ``grid_index``,
         ``grid_class``, ``value_type``, ``active_bbox``, ``active_voxels``,
-        ``background``, ``original_range`` and (from the shared keys) ``nan_count``.
+        ``background``, ``original_range``, ``nan_count`` and, when sparse, ``read``
+        (what the sparse read did and how long it took).
     """
     path = check_file(path, ".vdb file")
     if levelset not in _LEVELSET:
         raise ReaderError(f"levelset must be 'refuse' or 'inside'; got {levelset!r}")
+    if layout not in _LAYOUTS:
+        raise ReaderError(f"layout must be 'sparse' or 'dense'; got {layout!r}")
     entries = list_vdb_grids(path)
     entry, notes = choose_grid(path, entries, grid, index)
     refuse_grid(path, entry, entries, levelset)
+    started = time.perf_counter()
     found = _load(path, entry, entries)
     spacing, origin_of, transform_note = _geometry(path, found.transform)
+    if layout == "sparse":
+        return _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name,
+                            time.perf_counter() - started)
     dense, lo, hi = _densify(path, entry, found)
     origin = origin_of(lo)
     data = dense.transpose(2, 1, 0)
@@ -243,6 +259,161 @@ def _load(path: str, entry: dict, entries: list[dict]):
         raise ReaderError(
             f"could not read grid '{entry['name']}' of {path} ({describe(exc)}); the file may be damaged"
         ) from None
+
+
+def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name, load_s):
+    """The chosen grid as a :class:`SparseVolume` (see :func:`read_vdb`)."""
+    label = f"grid '{entry['name']}' of {path}"
+    active = int(found.activeVoxelCount())
+    if active == 0:
+        raise ReaderError(f"{label} has no active voxels; there is nothing to show")
+    lo, hi = (tuple(int(v) for v in corner) for corner in found.evalActiveVoxelBoundingBox())
+    dims = tuple(h - low + 1 for low, h in zip(lo, hi))
+    if max(dims) > MAX_EDGE or min(dims) < 1:
+        raise ReaderError(f"{label} has an active box of {dims} voxels; the file is damaged")
+    t0 = time.perf_counter()
+    try:
+        assembler, read = _bricks(found, SCALAR_TYPES[entry["type"]], lo, dims)
+    except MemoryError:
+        raise ReaderError(f"{label}: not enough memory for its bricks; crop it first") from None
+    except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+        raise ReaderError(f"could not read the bricks of {label} ({describe(exc)})") from None
+    read["load_s"] = load_s
+    read["bricks_s"] = time.perf_counter() - t0
+    info: dict = {}
+    try:
+        volume = assembler.build(spacing=spacing, origin=origin_of(lo), name=name or entry["name"], info=info)
+    except VolumeError as exc:
+        raise ReaderError(f"{path}: {exc}") from None
+    read["stored_bricks"] = volume.stored_bricks
+    original_range = list(volume.value_range)
+    if entry["class"] == "level set":
+        width = float(min(spacing))
+
+        def inside(values):  # signed distance (negative inside), world units -> density over a one-voxel ramp
+            return np.clip(0.5 - values.astype(np.float32) / np.float32(width), 0.0, 1.0).astype(np.float32)
+
+        volume = SparseVolume(atlas=inside(volume.atlas), coords=volume.coords, constants=inside(volume.constants),
+                              top=volume.top, blocks=volume.blocks, shape=volume.shape, lead=volume.lead,
+                              spacing=volume.spacing, origin=volume.origin, name=volume.name, info=info)
+        notes.append("level set converted: inside 1, outside 0, one-voxel ramp across the surface")
+    if transform_note:
+        notes.append(transform_note)
+    nan_count = inf_count = 0
+    if volume.nonfinite_count:
+        nan_count, inf_count = _nonfinite_kinds(volume)
+    info.update({
+        "format": "vdb",
+        "path": os.fspath(path),
+        "grid": entry["name"],
+        "grid_index": entry["index"],
+        "grid_class": entry["class"],
+        "value_type": entry["type"],
+        "grids_in_file": len(entries),
+        "active_bbox": [list(lo), list(hi)],
+        "active_voxels": active,
+        "background": _plain(found.background),
+        "original_dtype": SCALAR_TYPES[entry["type"]].__name__,
+        "original_range": original_range,
+        "shape_zyx": list(dims[::-1]),
+        "dtype": str(volume.atlas.dtype),
+        "nan_count": nan_count,
+        "inf_count": inf_count,
+        "range": list(volume.value_range),
+        "read": read,
+    })
+    if entry["class"] == "level set":
+        info["levelset"] = "inside"
+    if notes:
+        info["note"] = "; ".join(notes)
+    return volume
+
+
+def _nonfinite_kinds(volume: SparseVolume) -> tuple[int, int]:
+    """NaN and Inf voxels of the box, counted from the bricks and the constants' voxel counts."""
+    inside = volume.interior_mask()
+    own = volume.atlas[:, :8, :8, :8]
+    nan = int(np.count_nonzero(np.isnan(own) & inside))
+    inf = int(np.count_nonzero(np.isinf(own) & inside))
+    if not np.isfinite(volume.constants).all():
+        voxels = volume.slot_voxels()[len(volume.atlas):]
+        nan += int(voxels[np.isnan(volume.constants)].sum())
+        inf += int(voxels[np.isinf(volume.constants)].sum())
+    return nan, inf
+
+
+def _bricks(found, dtype, lo: tuple, dims: tuple) -> tuple[Assembler, dict]:
+    """Walk the grid's tree a cell (128^3, a lower node) at a time and assemble its bricks.
+
+    1. One probe per cell: a value depth of 2 or 3 at its first voxel means a lower node
+       (mixed cell); else the whole cell holds one tile or background value.
+    2. One probe per brick of each mixed cell: depth 3 means a leaf (values may vary).
+    3. A uniform cell stays uniform unless a + neighbour (which its apron reaches) is mixed or
+       has another value.  Every other cell is copied in one ``copyToArray`` of 129^3 values
+       (OpenVDB fills tiles and background in blocks: about 2 ms a cell) and only its leaves,
+       and bricks whose apron reaches a leaf or another value, are tested and stored.
+    """
+    lead = tuple(v & (CELL - 1) for v in lo)
+    start = tuple(v - le for v, le in zip(lo, lead))  # grid origin in index space, a multiple of 128
+    storage = np.uint8 if dtype == np.bool_ else dtype
+    assembler = Assembler(dims, lead, storage)
+    cx_n, cy_n, cz_n = (int(c) for c in assembler.cells)
+    accessor = found.getConstAccessor()
+    depth_of, value_of = accessor.getValueDepth, accessor.getValue
+    mixed = np.zeros((cz_n, cy_n, cx_n), dtype=bool)
+    uniform: dict[tuple, object] = {}
+    for cz in range(cz_n):
+        for cy in range(cy_n):
+            for cx in range(cx_n):
+                ijk = (start[0] + cx * CELL, start[1] + cy * CELL, start[2] + cz * CELL)
+                if depth_of(ijk) >= 2:
+                    mixed[cz, cy, cx] = True
+                else:
+                    uniform[(cx, cy, cz)] = value_of(ijk)
+    leaves: dict[tuple, np.ndarray] = {}
+    steps = range(0, CELL, CELL // CELL_BRICKS)
+    for cz, cy, cx in zip(*np.nonzero(mixed)):
+        x0, y0, z0 = start[0] + int(cx) * CELL, start[1] + int(cy) * CELL, start[2] + int(cz) * CELL
+        mask = np.fromiter((depth_of((x0 + x, y0 + y, z0 + z)) == 3 for x in steps for y in steps for z in steps),
+                           dtype=bool, count=CELL_BRICKS**3)
+        leaves[(int(cx), int(cy), int(cz))] = mask.reshape((CELL_BRICKS,) * 3)  # [x, y, z]
+    empty = np.zeros((CELL_BRICKS,) * 3, dtype=bool)
+    region = np.empty((CELL + 1,) * 3, dtype=dtype)  # [x, y, z], as copyToArray wants
+    copies = 0
+    for cz in range(cz_n):
+        for cy in range(cy_n):
+            for cx in range(cx_n):
+                cell = (cx, cy, cz)
+                if cell in uniform:
+                    value = uniform[cell]
+                    neighbours = [(cx + dx, cy + dy, cz + dz) for dx, dy, dz in np.ndindex(2, 2, 2) if dx or dy or dz]
+                    inside = [n for n in neighbours if n[0] < cx_n and n[1] < cy_n and n[2] < cz_n]
+                    if all(n in uniform and _same(uniform[n], value) for n in inside):
+                        assembler.add_uniform(cell, value)
+                        continue
+                mask = np.zeros((CELL_BRICKS + 1,) * 3, dtype=bool)
+                mask[:-1, :-1, :-1] = leaves.get(cell, empty)
+                for dx, dy, dz in np.ndindex(2, 2, 2):
+                    if not (dx or dy or dz):
+                        continue
+                    other = leaves.get((cx + dx, cy + dy, cz + dz))
+                    if other is not None:
+                        sl = tuple(slice(CELL_BRICKS, None) if d else slice(0, CELL_BRICKS) for d in (dx, dy, dz))
+                        src = tuple(slice(0, 1) if d else slice(None) for d in (dx, dy, dz))
+                        mask[sl] = other[src]
+                found.copyToArray(region, ijk=(start[0] + cx * CELL, start[1] + cy * CELL, start[2] + cz * CELL))
+                copies += 1
+                replicate_outside(region, cell, dims, lead)
+                assembler.add_cell(cell, region, mask)
+    read = {"method": "openvdb value-depth walk, copyToArray per 128^3 cell", "cells": cx_n * cy_n * cz_n,
+            "mixed_cells": int(mixed.sum()), "cells_copied": copies,
+            "leaves": int(sum(m.sum() for m in leaves.values()))}
+    return assembler, read
+
+
+def _same(a, b) -> bool:
+    """Tile values equal (NaN never equals: such a cell is copied and tested)."""
+    return bool(a == b)
 
 
 def _densify(path: str, entry: dict, found) -> tuple[np.ndarray, tuple, tuple]:
@@ -300,15 +471,16 @@ def _plain(value):
     return value.item() if hasattr(value, "item") else (float(value) if not isinstance(value, bool) else value)
 
 
-def write_vdb(volume: Volume, path: str, metadata: dict | None = None) -> None:
+def write_vdb(volume: Volume | SparseVolume, path: str, metadata: dict | None = None) -> None:
     """Write a volume as a float fog grid named ``density`` that Blender can load.
 
     Parameters
     ----------
-    volume : Volume
+    volume : Volume or SparseVolume
         Any dtype is stored as float32.  NaN and Inf voxels are written as 0
         (Blender cannot render them); their count is stored as
-        ``volray_nonfinite_voxels``.
+        ``volray_nonfinite_voxels``.  A sparse volume is written brick by brick
+        (constant bricks and cells as tiles), never made dense.
     path : str
         Target ``.vdb`` file.  Written to a temporary file beside it and moved
         into place, so a failure never leaves a half-written file.
@@ -329,24 +501,14 @@ def write_vdb(volume: Volume, path: str, metadata: dict | None = None) -> None:
     if not os.path.isdir(folder):
         raise ReaderError(f"cannot write {path}: folder {folder} does not exist")
     meta = _metadata(metadata)
-    # One C-ordered (x, y, z) float32 copy (never a view: the caller's array is not touched).
-    # float64 beyond float32's range becomes Inf and is then counted with NaN.
-    with np.errstate(over="ignore", invalid="ignore"):
-        xyz = np.array(np.asarray(volume.data).transpose(2, 1, 0), dtype=np.float32, order="C")
-    bad = ~np.isfinite(xyz)
-    xyz[bad] = 0.0
+    if volume.layout == "sparse":
+        grid, bad, dtype = _sparse_grid(vdb, volume)
+    else:
+        grid, bad, dtype = _dense_grid(vdb, volume)
     # Facts about the voxels written: they override a caller's keys of the same name.
-    meta["volray_nonfinite_voxels"] = int(np.count_nonzero(bad))
-    meta["volray_source_dtype"] = str(volume.data.dtype)
+    meta["volray_nonfinite_voxels"] = bad
+    meta["volray_source_dtype"] = dtype
     meta["volray_value_min"], meta["volray_value_max"] = (float(v) for v in volume.value_range)
-    grid = vdb.FloatGrid()
-    # tolerance 0: only voxels exactly equal to the background (0) become inactive: lossless.
-    grid.copyFromArray(xyz, ijk=(0, 0, 0), tolerance=0.0)
-    # Zero border voxels are inactive, so the active box would shrink and a
-    # re-read would give another shape and origin; two active corners pin it.
-    access = grid.getAccessor()
-    for corner in ((0, 0, 0), tuple(int(n) - 1 for n in xyz.shape)):
-        access.setValueOn(corner, float(xyz[corner]))
     grid.name = "density"
     grid.gridClass = vdb.GridClass.FOG_VOLUME
     grid.saveFloatAsHalf = False  # the default, stated: half floats would lose 12-bit CT precision
@@ -363,6 +525,78 @@ def write_vdb(volume: Volume, path: str, metadata: dict | None = None) -> None:
     finally:
         if os.path.exists(temp):
             os.remove(temp)
+
+
+def _dense_grid(vdb, volume: Volume):
+    """A float grid of a dense volume (box voxel ``(i, j, k)`` at index ``(i, j, k)``), its bad-voxel count."""
+    # One C-ordered (x, y, z) float32 copy (never a view: the caller's array is not touched).
+    # float64 beyond float32's range becomes Inf and is then counted with NaN.
+    with np.errstate(over="ignore", invalid="ignore"):
+        xyz = np.array(np.asarray(volume.data).transpose(2, 1, 0), dtype=np.float32, order="C")
+    bad = ~np.isfinite(xyz)
+    xyz[bad] = 0.0
+    grid = vdb.FloatGrid()
+    # tolerance 0: only voxels exactly equal to the background (0) become inactive: lossless.
+    grid.copyFromArray(xyz, ijk=(0, 0, 0), tolerance=0.0)
+    _pin_corners(grid, xyz.shape, lambda corner: float(xyz[corner]))
+    return grid, int(np.count_nonzero(bad)), str(volume.data.dtype)
+
+
+def _pin_corners(grid, shape_xyz, value_at) -> None:
+    """Zero border voxels are inactive, so the active box would shrink and a re-read would give
+    another shape and origin; two active corners pin it."""
+    access = grid.getAccessor()
+    for corner in ((0, 0, 0), tuple(int(n) - 1 for n in shape_xyz)):
+        access.setValueOn(corner, value_at(corner))
+
+
+def _sparse_grid(vdb, volume: SparseVolume):
+    """A float grid of a sparse volume, brick by brick: stored bricks copied, constants as tiles."""
+    grid = vdb.FloatGrid()
+    nx, ny, nz = volume.shape
+    lx, ly, lz = volume.lead
+    bad = 0
+
+    def clean(values: np.ndarray) -> tuple[np.ndarray, int]:
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.array(values, dtype=np.float32, order="C")
+        mask = ~np.isfinite(out)
+        out[mask] = 0.0
+        return out, int(np.count_nonzero(mask))
+
+    def box_of(b, size):  # box-relative [lo, hi] (inclusive) of a brick or cell, clipped to the box
+        lo = [int(b[a]) * size - lead for a, lead in enumerate((lx, ly, lz))]
+        hi = [min(lo[a] + size, n) - 1 for a, n in enumerate((nx, ny, nz))]
+        return [max(v, 0) for v in lo], hi, lo
+
+    inside = volume.interior_mask()
+    for slot, coords in enumerate(volume.coords):
+        lo, hi, raw_lo = box_of(coords, 8)
+        own, _ = clean(volume.atlas[slot, :8, :8, :8])
+        bad += int(np.count_nonzero(~np.isfinite(volume.atlas[slot, :8, :8, :8]) & inside[slot]))
+        part = own[lo[0] - raw_lo[0]:hi[0] - raw_lo[0] + 1, lo[1] - raw_lo[1]:hi[1] - raw_lo[1] + 1,
+                   lo[2] - raw_lo[2]:hi[2] - raw_lo[2] + 1]
+        grid.copyFromArray(np.ascontiguousarray(part), ijk=tuple(lo), tolerance=0.0)
+    constants, _ = clean(volume.constants)
+    voxels = volume.slot_voxels()[volume.stored_bricks:]
+    bad += int(voxels[~np.isfinite(volume.constants)].sum())
+    stored = volume.stored_bricks
+    uz, uy, ux = np.nonzero(volume.top < 0)
+    for cz, cy, cx in zip(uz, uy, ux):
+        value = constants[-int(volume.top[cz, cy, cx]) - 1 - stored]
+        if value != 0.0:
+            lo, hi, _ = box_of((cx, cy, cz), 128)
+            grid.fill(tuple(lo), tuple(hi), float(value), True)
+    for (cx, cy, cz), block in zip(volume.block_cells(), volume.blocks):
+        for bz, by, bx in zip(*np.nonzero(block >= stored)):
+            value = constants[int(block[bz, by, bx]) - stored]
+            if value != 0.0:
+                lo, hi, _ = box_of((cx * 16 + bx, cy * 16 + by, cz * 16 + bz), 8)
+                if all(h >= low for low, h in zip(lo, hi)):
+                    grid.fill(tuple(lo), tuple(hi), float(value), True)
+    corner_values = clean(volume.values_at(np.array([0, nx - 1]), np.array([0, ny - 1]), np.array([0, nz - 1])))[0]
+    _pin_corners(grid, (nx, ny, nz), lambda corner: float(corner_values[0 if corner == (0, 0, 0) else 1]))
+    return grid, bad, str(volume.atlas.dtype)
 
 
 def _transform(vdb, spacing, origin):

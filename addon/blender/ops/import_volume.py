@@ -63,7 +63,10 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
 def import_summary(plan) -> str:
     """The one-line INFO report of an import: shape, type, bad voxels, and what the reader noted."""
     vol = plan.volume
-    parts = [f"Imported {vol.name}: {'x'.join(map(str, vol.data.shape))} (z, y, x) {vol.data.dtype}"]
+    parts = [f"Imported {vol.name}: {'x'.join(map(str, vol.shape_xyz[::-1]))} (z, y, x) {vol.dtype}"]
+    if vol.layout == "sparse":
+        parts.append(f"sparse: {vol.stored_bricks} of {vol.box_bricks} bricks stored ({vol.occupancy:.1%}, "
+                     f"{vol.nbytes / 2**20:.0f} MiB)")
     if vol.nonfinite_count:
         parts.append(f"{vol.nonfinite_count} NaN/Inf voxels made transparent")
     if vol.info.get("note"):

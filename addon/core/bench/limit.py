@@ -82,6 +82,7 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     vol = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
     lut = cl.Buffer(ctx, mf.READ_ONLY, size=LUT_SIZE * 16)
     visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)
+    index = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # the dense layout: unused
     out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
     lanes = int(lanes or getattr(renderer, "lanes", 1) or 1)
@@ -98,7 +99,7 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
         lanes = defines["LANES"] = 1
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")
     kernel = built.kernel
-    kernel.set_args(vol, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters)
+    kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters)
     packets = -(-rw // lanes)  # one work-item per `lanes` adjacent pixels of a row
     if local is None:
         global_size = (packets, rh)

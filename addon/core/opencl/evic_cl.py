@@ -289,7 +289,9 @@ def evic_on_device(volume, device_spec: str | None = None, **options) -> EvicRes
     """EVIC for callers that just want the number: the OpenCL kernel on the parallel device.
 
     Sample order, or no usable OpenCL device, falls back to the numpy
-    reference (the same counts), and ``options["fallback"]`` says why.
+    reference (the same counts), and ``options["fallback"]`` says why.  A sparse
+    volume runs the numpy brick-by-brick path (:mod:`~..evic_sparse`), which
+    never makes the box dense; ``options["backend"]`` says so.
     """
     from ..errors import DeviceError
     from ..evic import evic
@@ -297,6 +299,11 @@ def evic_on_device(volume, device_spec: str | None = None, **options) -> EvicRes
 
     if options.get("order", "voxel") != "voxel":
         return evic(volume, **options)
+    if getattr(volume, "layout", "dense") == "sparse":
+        result = evic(volume, **options)
+        result.options.update(fallback="sparse volume: EVIC runs brick by brick in numpy, the box is never "
+                                       "made dense")
+        return result
     try:
         renderer, _ = parallel_renderer(device_spec)
     except DeviceError as exc:

@@ -4,6 +4,11 @@ A :class:`Renderer` owns a context and a profiling queue and keeps what can be
 reused between renders: the volume on the device (in its smallest exact type),
 the brick min/max table (per volume and brick size), the brick visibility and
 the step table (per transfer function and step), and the output buffers.
+
+Two device layouts (``docs/model.md``): *dense*, the whole box, and *sparse*,
+an atlas of the non-constant 8^3 bricks with a two-level index.  A
+:class:`~..volume.Volume` renders dense and a :class:`~..sparse.SparseVolume`
+sparse unless the settings ask otherwise; AUTO chooses from what it measures.
 """
 
 from __future__ import annotations
@@ -16,10 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import auto
-from ..bricks import brick_ranges, visible_bricks
+from ..bricks import brick_ranges, slot_ranges, visible_bricks
 from ..camera import Camera, box_footprint
-from ..errors import DeviceError, SettingsError
+from ..errors import DeviceError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
+from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
 from .devices import describe, import_pyopencl
@@ -33,8 +39,11 @@ _I4 = (np.int32, 4)
 PARAMS_DTYPE = np.dtype([
     ("eye", _F4), ("forward", _F4), ("right", _F4), ("up", _F4), ("box_min", _F4), ("box_max", _F4),
     ("spacing", _F4), ("origin", _F4), ("shading", _F4), ("misc", _F4),
-    ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4),
+    ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4), ("lead", _I4), ("cells", _I4),
 ])
+
+#: Largest number of slots the kernels address: slot * 729 + 728 must fit a 32-bit int.
+MAX_SLOTS = (2**31 - 1) // STORED_VOXELS
 
 #: Kernel file of each variant.
 SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "FAST": "fast.cl"}
@@ -58,6 +67,7 @@ class RenderResult:
     rect: tuple[int, int, int, int]
     notes: list[str] = field(default_factory=list)
     auto: dict | None = None  # AUTO's choice, measurements and reasons
+    layout: str = "dense"  # the device layout that rendered: "dense" or "sparse"
 
 
 def default_lanes(device) -> int:
@@ -78,24 +88,49 @@ def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float, bool]
     *Windowed* means some stored values fall outside the value range, so the
     kernel must clamp each voxel before interpolating.
     """
-    data = volume.data
-    lo, hi = volume.value_range
+    return storage_for(volume.data, volume.value_range, volume.normalized)
+
+
+def storage_for(values, value_range, normalized) -> tuple[np.ndarray, str, float, float, bool]:
+    """:func:`choose_storage` for any array of raw values (the dense box or the sparse slots).
+
+    ``normalized`` is called for the float32 form when no integer type holds the values.
+    ``values`` needs ``dtype``, ``size``, ``min()``, ``max()`` and ``numpy.asarray``.
+    """
+    lo, hi = value_range
     scale = 1.0 / (hi - lo) if hi > lo else 0.0
-    if np.issubdtype(data.dtype, np.integer):
-        dmin, dmax = int(data.min()), int(data.max())
+    if np.issubdtype(values.dtype, np.integer) and values.size:
+        dmin, dmax = int(values.min()), int(values.max())
         for np_type, cl_type in _INT_STORAGE:
             info = np.iinfo(np_type)
             if info.min <= dmin and dmax <= info.max:
                 windowed = dmin < lo or dmax > hi
-                return np.ascontiguousarray(data, dtype=np_type), cl_type, scale, -lo * scale, windowed
-    return volume.normalized(), "float", 1.0, 0.0, False
+                return np.ascontiguousarray(values, dtype=np_type), cl_type, scale, -lo * scale, windowed
+    return normalized(), "float", 1.0, 0.0, False
 
 
-def _content_key(volume: Volume) -> tuple:
+class _LazySlots:
+    """A sparse volume's slots as :func:`storage_for` sees them, made into one array only when needed."""
+
+    def __init__(self, volume) -> None:
+        self.volume = volume
+        self.dtype = volume.atlas.dtype
+        self.size = volume.atlas.size + volume.constants.size
+
+    def min(self):
+        return self.volume.raw_extremes()[0]
+
+    def max(self):
+        return self.volume.raw_extremes()[1]
+
+    def __array__(self, dtype=None, copy=None):
+        slots = self.volume.slot_bricks()
+        return slots if dtype is None else slots.astype(dtype, copy=False)
+
+
+def _content_key(volume) -> tuple:
     """Identity of a volume's content for the device caches (volumes are treated as immutable)."""
-    data = volume.data
-    return (id(data), data.__array_interface__["data"][0], data.shape, str(data.dtype), tuple(volume.value_range),
-            volume.spacing, volume.origin)
+    return volume.content_key()
 
 
 def _table_key(table: np.ndarray) -> str:
@@ -121,11 +156,14 @@ class Renderer:
         Keep integer volumes in their smallest exact type (off: normalised float32).
     lanes : int, optional
         Rays per work-item (1, 4 or 8); default :func:`default_lanes`, and 1 when sequential.
+    max_alloc_bytes : int, optional
+        Largest device buffer to allocate; default the device's ``CL_DEVICE_MAX_MEM_ALLOC_SIZE``
+        (tests lower it to see the refusal).
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True,
-                 lanes: int | None = None) -> None:
+                 lanes: int | None = None, max_alloc_bytes: int | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -143,42 +181,92 @@ class Renderer:
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {exc}; pick another device") from None
         self.info = describe(device)
+        self.max_alloc_bytes = int(max_alloc_bytes or device.max_mem_alloc_size)
         self._volume: tuple | None = None
         self._table: dict[str, object] = {}
         self._ranges: dict[tuple, np.ndarray] = {}
         self._visible: dict[tuple, object] = {}
         self._outputs: dict[tuple, tuple] = {}
+        self._converted: dict[tuple, object] = {}
         self.uploads = 0  # volume uploads, so tests can assert reuse
         self.range_builds = 0  # brick min/max tables built
         self.visibility_builds = 0  # brick visibility tables derived from a transfer function
+        self.conversions = 0  # volumes bricked or densified for the other layout
+
+    # ------------------------------------------------------------ layouts
+    def in_layout(self, volume, layout: str):
+        """``volume`` in the device layout ``layout`` ("dense" or "sparse"), converted once and kept.
+
+        Raises
+        ------
+        VolrayError
+            When a sparse volume's box is too large to densify.
+        """
+        if volume.layout == layout:
+            return volume
+        key = (_content_key(volume), layout)
+        converted = self._converted.get(key)
+        if converted is None:
+            if len(self._converted) >= 4:
+                self._converted.clear()
+            converted = from_dense(volume) if layout == "sparse" else volume.to_dense()
+            self._converted[key] = converted
+            self.conversions += 1
+        return converted
+
+    def _choose_layout(self, volume, settings: RenderSettings, variant: str, table, basis):
+        """(volume in its device layout, AUTO's layout decision or None)."""
+        if settings.layout in ("dense", "sparse"):
+            return self.in_layout(volume, settings.layout), None
+        if variant != AUTO:
+            return volume, None
+        decision = auto.choose_layout(volume, self.max_alloc_bytes)
+        return self.in_layout(volume, decision.layout), decision
 
     # ------------------------------------------------------------ device data
-    def _volume_buffer(self, volume: Volume):
+    def _volume_buffer(self, volume):
         key = _content_key(volume)
         if self._volume is not None and self._volume[0] == key:
             return self._volume[1:]
         cl = self.cl
-        voxels = volume.data.size
-        if voxels >= 2**31:
-            raise DeviceError(f"volume '{volume.name}' has {voxels} voxels; the kernels index at most 2^31-1: "
-                              "downsample or crop it on import")
-        array, cl_type, scale, offset, windowed = choose_storage(volume) if self.compact_storage else (
-            volume.normalized(), "float", 1.0, 0.0, False)
-        limit = int(self.device.max_mem_alloc_size)
-        if array.nbytes > limit:
-            raise DeviceError(
-                f"volume '{volume.name}' needs {array.nbytes / 2**20:.0f} MiB on the device but "
-                f"{self.info['name']} allows {limit / 2**20:.0f} MiB per buffer: downsample on import, crop, "
-                "or pick another device")
-        self._volume = None  # release the old buffer before allocating the new one
+        if volume.layout == "sparse":
+            slots = len(volume.atlas) + len(volume.constants)
+            if slots > MAX_SLOTS:
+                raise DeviceError(f"sparse volume '{volume.name}' has {slots} bricks; the kernels address at most "
+                                  f"{MAX_SLOTS}: downsample it or crop it to the region of interest")
+            raw = _LazySlots(volume)
+            normalized = volume.normalized_slots
+            what = f"{volume.stored_bricks} stored bricks of 9^3 values"
+        else:
+            if volume.data.size >= 2**31:
+                raise DeviceError(f"volume '{volume.name}' has {volume.data.size} voxels; the kernels index at most "
+                                  "2^31-1: use the sparse layout, downsample or crop it on import")
+            raw, normalized = volume.data, volume.normalized
+            what = f"a box of {'x'.join(map(str, volume.shape_xyz))} voxels"
+        if self.compact_storage:
+            array, cl_type, scale, offset, windowed = storage_for(raw, volume.value_range, normalized)
+        else:
+            array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
+        index = volume.device_index() if volume.layout == "sparse" else np.zeros(1, np.int32)
+        limit = self.max_alloc_bytes
+        for label, nbytes in (("its values", array.nbytes), ("its brick index", index.nbytes)):
+            if nbytes > limit:
+                raise DeviceError(
+                    f"volume '{volume.name}' ({what}) needs {nbytes / 2**20:.0f} MiB on the device for {label} but "
+                    f"{self.info['name']} allows {limit / 2**20:.0f} MiB per buffer: downsample on import, crop, "
+                    "or pick another device")
+        self._volume = None  # release the old buffers before allocating the new ones
+        mf = cl.mem_flags
         try:
-            buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=array)
+            buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
+            index_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=index)
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
                               "another device") from None
-        storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(volume.data.dtype),
-                   "windowed": bool(windowed)}
-        self._volume = (key, buf, storage, scale, offset)
+        storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(raw.dtype),
+                   "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes)}
+        del array
+        self._volume = (key, buf, index_buf, storage, scale, offset)
         self._ranges.clear()
         self._visible.clear()
         self.uploads += 1
@@ -195,25 +283,25 @@ class Renderer:
             self._table[key] = buf
         return buf, key
 
-    def brick_ranges(self, volume: Volume, brick: int) -> np.ndarray:
-        """The brick min/max table of the uploaded volume: built once per brick size."""
-        rkey = (_content_key(volume), brick)
+    def brick_ranges(self, volume, brick: int) -> np.ndarray:
+        """The min/max table of the uploaded volume: per brick (dense, built once per brick size)
+        or per slot (sparse; ``brick`` is ignored, the layout's bricks are 8^3)."""
+        rkey = (_content_key(volume), brick if volume.layout == "dense" else "slots")
         ranges = self._ranges.get(rkey)
         if ranges is None:
-            ranges = brick_ranges(volume, brick)
+            ranges = brick_ranges(volume, brick) if volume.layout == "dense" else slot_ranges(volume)
             self._ranges[rkey] = ranges
             self.range_builds += 1
         return ranges
 
-    def _brick_buffer(self, volume: Volume, brick: int, table: np.ndarray, table_key: str):
-        rkey = (_content_key(volume), brick)
+    def _brick_buffer(self, volume, brick: int, table: np.ndarray, table_key: str, exact: bool):
         ranges = self.brick_ranges(volume, brick)
-        vkey = (rkey, table_key)
+        vkey = (_content_key(volume), brick, table_key)
         entry = self._visible.get(vkey)
         if entry is None:
             if len(self._visible) > 32:  # a ramp being edited makes a new table per change: keep the cache small
                 self._visible.clear()
-            visible = visible_bricks(ranges, table)
+            visible = visible_bricks(ranges, table, exact)
             self.visibility_builds += 1
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
                                  hostbuf=np.ascontiguousarray(visible))
@@ -233,9 +321,14 @@ class Renderer:
         return bufs
 
     # ---------------------------------------------------------------- render
-    def render(self, volume: Volume, tf: TransferFunction, camera: Camera, settings: RenderSettings,
+    def render(self, volume, tf: TransferFunction, camera: Camera, settings: RenderSettings,
                variant: str = "BVR") -> RenderResult:
         """Render one image with one variant.
+
+        Parameters
+        ----------
+        volume : Volume or SparseVolume
+            What to render; its device layout follows ``settings.layout`` (see :class:`RenderSettings`).
 
         Returns
         -------
@@ -247,19 +340,30 @@ class Renderer:
         t_start = time.perf_counter()
         table = tf.step_table(volume.value_range, settings.step / tf.unit_step)
         basis = camera.basis(settings.width, settings.height)
+        try:
+            volume, layout_choice = self._choose_layout(volume, settings, variant, table, basis)
+        except DeviceError:
+            raise
+        except VolrayError as exc:
+            raise SettingsError(f"cannot render '{volume.name}' in the {settings.layout} layout: {exc}") from None
+        sparse = volume.layout == "sparse"
         choice = None
         if variant == AUTO:
-            self._volume_buffer(volume)  # AUTO's brick tables belong to the uploaded volume
-            choice = auto.choose(volume, table, basis, lambda brick: self.brick_ranges(volume, brick))
+            storage = self._volume_buffer(volume)[2]  # AUTO's brick tables belong to the uploaded volume
+            choice = auto.choose(volume, table, basis, lambda brick: self.brick_ranges(volume, brick),
+                                 exact=storage["type"] == "float")
+            if layout_choice is not None:
+                choice.absorb_layout(layout_choice)
             settings = settings.with_(brick=choice.brick)
         dt = settings.step * volume.min_spacing
         diagonal = float(np.linalg.norm(volume.extent))
         if diagonal / dt > settings.max_steps:
             raise SettingsError(f"step {settings.step} voxel needs up to {diagonal / dt:.0f} samples per ray, above "
                                 f"the limit of {settings.max_steps}: use a larger step")
-        vol_buf, storage, scale, offset = self._volume_buffer(volume)
+        vol_buf, index_buf, storage, scale, offset = self._volume_buffer(volume)
         lut_buf, table_key = self._table_buffer(table)
-        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key)
+        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key,
+                                                            storage["type"] == "float")
         x0, y0, rw, rh = (box_footprint(basis, volume.box_min, volume.box_max) if self.footprint
                           else (0, 0, settings.width, settings.height))
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
@@ -276,11 +380,16 @@ class Renderer:
         params["misc"] = (sh.gradient_epsilon ** 2, stop, scale, offset)
         params["dims"] = (*volume.shape_xyz, settings.max_steps)
         params["image"] = (settings.width, settings.height, x0, y0)
-        params["rect"] = (rw, rh, settings.brick, 0)
-        params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
+        if sparse:
+            params["rect"] = (rw, rh, 8, 0)
+            params["lead"] = (*volume.lead, 0)
+            params["cells"] = (*volume.cells_xyz, volume.top.size)
+        else:
+            params["rect"] = (rw, rh, settings.brick, 0)
+            params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
-                   "VOXEL_WINDOWED": int(storage["windowed"]),
+                   "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
                    "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes}
         built = self.programs.get(self.context, SOURCES[choice.variant if choice else variant], defines)
         kernel = built.kernel
@@ -290,7 +399,7 @@ class Renderer:
             cl.enqueue_fill_buffer(self.queue, out_buf, np.float32(0), 0, image.nbytes)
             kernel_s = 0.0
             if rw and rh:
-                kernel.set_args(vol_buf, lut_buf, params, vis_buf, out_buf, count_buf)
+                kernel.set_args(vol_buf, index_buf, lut_buf, params, vis_buf, out_buf, count_buf)
                 event = cl.enqueue_nd_range_kernel(self.queue, kernel, self._global_size(rw, rh), self.local_size)
                 event.wait()
                 kernel_s = (event.profile.end - event.profile.start) * 1e-9
@@ -306,11 +415,17 @@ class Renderer:
         totals = counts.reshape(-1, 4).astype(np.int64).sum(axis=0) if rw and rh else np.zeros(4, np.int64)
         counters = {"samples_taken": int(totals[0]), "samples_shaded": int(totals[1]),
                     "bricks_skipped": int(totals[2]), "rays_terminated": int(totals[3]),
-                    "rays_launched": int(rw * rh), "bricks_visible": int(visible.sum()),
-                    "bricks_total": int(visible.size)}
+                    "rays_launched": int(rw * rh)}
+        if sparse:
+            stored = volume.stored_bricks
+            counters.update(bricks_visible=int(visible[:stored].sum()), bricks_total=volume.box_bricks,
+                            bricks_stored=stored)
+        else:
+            counters.update(bricks_visible=int(visible.sum()), bricks_total=int(visible.size))
         return RenderResult(image=image, variant=variant, counters=counters, kernel_s=kernel_s, wall_s=wall_s,
                             device=self.info["name"], build_options=list(built.options), storage=storage,
-                            rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None)
+                            rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None,
+                            layout=volume.layout)
 
     def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
         """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole
@@ -327,3 +442,4 @@ class Renderer:
         self._table.clear()
         self._visible.clear()
         self._outputs.clear()
+        self._converted.clear()
