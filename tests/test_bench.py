@@ -34,18 +34,36 @@ def _run(out: Path, *parts: str) -> subprocess.CompletedProcess:
 def quick_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bench")
     (out / "README.md").write_text("# Results\n\nHand-written method.\n", encoding="utf-8")
-    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "report"]
+    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "report"]
     done = _run(out, *parts)
     assert done.returncode == 0, done.stdout + done.stderr
     return out
 
 
 def test_every_part_writes_json(quick_run: Path):
-    for part in ("table1", "single-worker", "sweep", "scaling", "limit", "leaveout", "bench"):
+    for part in ("table1", "single-worker", "sweep", "scaling", "limit", "leaveout", "sparse", "bench"):
         data = json.loads((quick_run / f"{part}.json").read_text())
         assert data, part
     bench = json.loads((quick_run / "bench.json").read_text())
     assert {"table1", "sweep", "limit"} <= set(bench["parts"])
+
+
+def test_sparse_part_sets_both_layouts_side_by_side(quick_run: Path):
+    d = json.loads((quick_run / "sparse.json").read_text())
+    runs = d["runs"]
+    assert {runs[k]["layout"] for k in ("sparse", "dense", "sparse_first_start")} == {"sparse", "dense"}
+    assert runs["sparse"]["counters"]["bricks_stored"] == runs["sparse"]["stored_bricks"] > 0
+    assert runs["dense"]["peak_rss_bytes"] >= runs["dense"]["baseline_rss_bytes"] > 0
+    assert d["sparse_vs_dense_max_abs"] <= 1e-5, "the two layouts render the same first image"
+    assert runs["sparse_read_by_leaf"]["read_info"]["method"].endswith("per 9^3 brick")
+    assert runs["sparse_read_by_leaf"]["value_iterator"]["values"] > 0
+    assert d["far"]["run"]["auto_layout"] == "sparse" and d["far"]["run"]["image_alpha_mean"] > 0
+    assert d["layout_cost"]["ratio"] > 0
+    text = (quick_run / "sparse.md").read_text()
+    assert "| sparse |" in text and "| dense |" in text and "copyToArray per 128^3 cell" in text
+    goals = json.loads((quick_run / "targets.json").read_text())
+    names = [g["target"] for g in goals]
+    assert "sparse: peak memory under 1.5 GB" in names and any("box grid renders" in n for n in names)
 
 
 def test_table1_comes_from_benchmark(quick_run: Path):

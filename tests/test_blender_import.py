@@ -300,3 +300,50 @@ def test_a_volume_object_blender_made_renders_too(cache, modules):
     objects = modules("blender.volume_objects")
     assert objects.is_volray_volume(obj)
     assert objects.voxels_of(obj).shape_xyz[::-1] == (64, 64, 128)
+
+
+def test_a_large_sparse_vdb_is_previewed_rendered_benchmarked_and_measured_as_bricks(cache, modules, tmp_path):
+    """Two puffs 600 voxels apart: a 640^3 box (1 GiB as dense float) with a few hundred bricks."""
+    import resource
+
+    import bpy
+
+    vdb = modules("core.vdb_io").openvdb_module()
+    grid = vdb.FloatGrid()
+    n = 40
+    z, y, x = np.mgrid[:n, :n, :n].astype(np.float32) - (n - 1) / 2
+    puff = np.exp(-(x**2 + y**2 + z**2) / 120.0).astype(np.float32)
+    puff[puff < 0.02] = 0
+    grid.copyFromArray(puff, ijk=(3, 5, 7), tolerance=0.0)
+    grid.copyFromArray(puff, ijk=(603, 605, 600), tolerance=0.0)
+    grid.name = "density"
+    grid.gridClass = vdb.GridClass.FOG_VOLUME
+    path = tmp_path / "far_puffs.vdb"
+    vdb.write(str(path), grid)
+    before = digest(path)
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    obj = import_ok(bpy, path)
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    assert vol.layout == "sparse" and vol.voxel_count > 2.5e8 and vol.nbytes < 16 << 20
+    props = bpy.context.scene.volray
+    props.width = props.height = 32
+    props.repeats = 1
+    assert bpy.ops.volray.preview(size=32) == {"FINISHED"}
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    assert bpy.ops.volray.benchmark() == {"FINISHED"}
+    assert bpy.ops.volray.evic() == {"FINISHED"}
+    assert props.evic > 0 and props.evic_volume == obj.name
+    runs = bpy.context.scene.volray_results.runs
+    img = bpy.data.images[runs[0].image]
+    rgba = np.empty(32 * 32 * 4, np.float32)
+    img.pixels.foreach_get(rgba)
+    assert np.isfinite(rgba).all() and rgba[3::4].max() > 0.05, "the puffs are seen"
+    import json
+
+    results = json.loads(bpy.context.scene.volray_results.json)
+    assert {r["layout"] for r in results["runs"]} == {"sparse"}
+    assert results["volumes"][0]["layout"] == "sparse"
+    assert listing(cache) == {}, "no densified copy is written"
+    assert digest(path) == before
+    # ru_maxrss is in KiB on Linux: a dense box would have cost over 1 GiB here
+    assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) * 1024 < 512 << 20

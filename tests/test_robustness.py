@@ -181,7 +181,7 @@ def test_empty_or_flat_arrays_are_refused():
 def test_volume_larger_than_the_device_allows_names_the_limit(renderer):
     small = Renderer(renderer.device, max_alloc_bytes=1 << 20)  # the real device with a small allocation limit
     volume = Volume(np.zeros((64, 64, 128), np.float32))  # 2 MiB
-    with pytest.raises(DeviceError, match=r"box of 128x64x64 voxels\) needs 2 MiB .* allows 1 MiB.*"
+    with pytest.raises(DeviceError, match=r"box of 128x64x64 voxels\) needs 2.0 MiB .* allows 1.0 MiB.*"
                                           r"downsample on import, crop, or pick another device"):
         small.render(volume, TF, Camera.orbit_volume(volume), S, "BVR")
 

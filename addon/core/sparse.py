@@ -491,29 +491,55 @@ class Assembler:
         region = np.asarray(region, dtype=self.dtype)  # any strides: the bricks are read through a view
         if region.shape != (CELL + 1,) * 3:
             raise VolumeError(f"cell {cell}: region must be 129^3; got {region.shape}")
-        ix, iy, iz = self.inside_bricks(cell)
-        inside = ix[:, None, None] & iy[None, :, None] & iz[None, None, :]
         first = region[::BRICK, ::BRICK, ::BRICK]  # (17, 17, 17): each brick's first voxel
+        candidates = self.candidates(cell, first, leaves)
         n = CELL_BRICKS
-        if leaves is None:
-            candidates = inside.copy()
-        else:
-            candidates = leaves[:n, :n, :n].copy()
-            base = first[:n, :n, :n]
-            for dx, dy, dz in _CORNERS:
-                candidates |= leaves[dx:dx + n, dy:dy + n, dz:dz + n]
-                candidates |= first[dx:dx + n, dy:dy + n, dz:dz + n] != base  # NaN != NaN: tested
-            candidates &= inside
         sx, sy, sz = region.strides
         view = as_strided(region, (n, n, n, STORED, STORED, STORED),
                           (BRICK * sx, BRICK * sy, BRICK * sz, sx, sy, sz), writeable=False)
-        chosen = view[candidates]  # (M, 9, 9, 9) copy
+        self.add_bricks(cell, first[:n, :n, :n], candidates, view[candidates])
+
+    def candidates(self, cell, first: np.ndarray, leaves: np.ndarray | None) -> np.ndarray:
+        """``(16, 16, 16)`` bool: the cell's bricks that must be tested (and stored unless constant).
+
+        ``first``: ``(17, 17, 17)`` first voxel of each brick and of the next cells' first bricks;
+        ``leaves`` as for :meth:`add_cell`.  A brick outside the box is never a candidate.
+        """
+        ix, iy, iz = self.inside_bricks(cell)
+        inside = ix[:, None, None] & iy[None, :, None] & iz[None, None, :]
+        if leaves is None:
+            return inside
+        n = CELL_BRICKS
+        candidates = leaves[:n, :n, :n].copy()
+        base = first[:n, :n, :n]
+        for dx, dy, dz in _CORNERS:
+            candidates |= leaves[dx:dx + n, dy:dy + n, dz:dz + n]
+            candidates |= first[dx:dx + n, dy:dy + n, dz:dz + n] != base  # NaN != NaN: tested
+        return candidates & inside
+
+    def add_bricks(self, cell, first: np.ndarray, candidates: np.ndarray, chosen: np.ndarray) -> None:
+        """Cell ``(cx, cy, cz)`` from the 9^3 values of its candidate bricks.
+
+        Parameters
+        ----------
+        first : numpy.ndarray
+            ``(16, 16, 16)`` ``[x, y, z]`` first voxel of each brick: the value of every brick
+            inside the box that is not a candidate (it is constant over its 9^3).
+        candidates : numpy.ndarray
+            ``(16, 16, 16)`` bool, from :meth:`candidates`.
+        chosen : numpy.ndarray
+            ``(M, 9, 9, 9)`` ``[x, y, z]`` values of the candidates, in ``numpy.nonzero`` order.
+        """
+        n = CELL_BRICKS
+        ix, iy, iz = self.inside_bricks(cell)
+        inside = ix[:, None, None] & iy[None, :, None] & iz[None, None, :]
+        chosen = np.asarray(chosen, dtype=self.dtype)
         flat = chosen.reshape(len(chosen), STORED_VOXELS)
         lo, hi = flat.min(axis=1), flat.max(axis=1)  # NaN propagates: a brick with NaN is never constant
         constant = lo == hi
         entries = np.full((n, n, n), self.OUTSIDE, dtype=np.int64)  # [x, y, z] until stored
         plain = inside & ~candidates
-        const_values = np.concatenate([first[:n, :n, :n][plain], lo[constant]])
+        const_values = np.concatenate([np.asarray(first, dtype=self.dtype)[plain], lo[constant]])
         ids = -(self.constant_ids(const_values) + 1) if len(const_values) else np.zeros(0, np.int64)
         entries[plain] = ids[: np.count_nonzero(plain)]
         cand_entries = np.empty(len(chosen), dtype=np.int64)
@@ -563,26 +589,27 @@ class Assembler:
                             blocks=blocks.astype(np.int32), shape=self.shape, lead=self.lead, **fields)
 
 
-def replicate_outside(region: np.ndarray, cell, shape_xyz, lead) -> np.ndarray:
-    """Give the voxels of a 129^3 ``region`` (``[x, y, z]``) outside the box the nearest box voxel's value.
+def replicate_outside(region: np.ndarray, start_xyz, shape_xyz) -> np.ndarray:
+    """Give the voxels of a ``region`` (``[x, y, z]``) outside the box the nearest box voxel's value.
 
-    In place; returns ``region``.  Only cells on the box's faces have such voxels.
+    ``start_xyz`` is the box index of ``region[0, 0, 0]`` on each axis (``cell * 128 - lead`` for a
+    cell, ``brick * 8 - lead`` for a brick).  In place; returns ``region``.  Only regions on the
+    box's faces have such voxels.
     """
-    for axis_xyz in range(3):
-        axis = axis_xyz
-        start = int(cell[axis_xyz]) * CELL - int(lead[axis_xyz])  # box index of region[0] on this axis
+    for axis in range(3):
+        start, size = int(start_xyz[axis]), region.shape[axis]
         first = max(0, -start)
-        last = min(CELL, int(shape_xyz[axis_xyz]) - 1 - start)
+        last = min(size - 1, int(shape_xyz[axis]) - 1 - start)
         index = [slice(None)] * 3
         if first > 0:
             index[axis] = slice(first, first + 1)
             edge = region[tuple(index)].copy()
             index[axis] = slice(0, first)
             region[tuple(index)] = edge
-        if last < CELL:
+        if last < size - 1:
             index[axis] = slice(last, last + 1)
             edge = region[tuple(index)].copy()
-            index[axis] = slice(last + 1, CELL + 1)
+            index[axis] = slice(last + 1, size)
             region[tuple(index)] = edge
     return region
 

@@ -38,6 +38,7 @@ _RESERVED = (
 )
 _LEVELSET = ("refuse", "inside")
 _LAYOUTS = ("sparse", "dense")
+_METHODS = ("cells", "leaves")
 #: A box may hold up to 2^24 voxels however sparse; beyond that it must be at least 1/64 active.
 _SPARSE_BOX = 1 << 24
 _SPARSE_RATIO = 64
@@ -170,6 +171,7 @@ def read_vdb(
     levelset: str = "refuse",
     name: str | None = None,
     layout: str = "sparse",
+    method: str = "cells",
 ) -> Volume | SparseVolume:
     """Read one scalar grid of a ``.vdb`` file over its active bounding box.
 
@@ -194,6 +196,11 @@ def read_vdb(
         bricks, read cell by cell (128^3 voxels, OpenVDB's lower nodes) without ever
         allocating the box.  ``"dense"``: a :class:`Volume` of the whole active box (refused
         when the box is far larger than its active voxels).  Both hold the same values.
+    method : {"cells", "leaves"}
+        How the sparse read copies values out of OpenVDB (same result): ``"cells"`` one
+        ``copyToArray`` of 129^3 values per cell that holds leaves (default: faster, OpenVDB
+        fills tiles in blocks), ``"leaves"`` one ``copyToArray`` of 9^3 values per brick that
+        needs it (``make bench`` measures both).
 
     Returns
     -------
@@ -209,6 +216,8 @@ def read_vdb(
         raise ReaderError(f"levelset must be 'refuse' or 'inside'; got {levelset!r}")
     if layout not in _LAYOUTS:
         raise ReaderError(f"layout must be 'sparse' or 'dense'; got {layout!r}")
+    if method not in _METHODS:
+        raise ReaderError(f"method must be 'cells' or 'leaves'; got {method!r}")
     entries = list_vdb_grids(path)
     entry, notes = choose_grid(path, entries, grid, index)
     refuse_grid(path, entry, entries, levelset)
@@ -217,7 +226,7 @@ def read_vdb(
     spacing, origin_of, transform_note = _geometry(path, found.transform)
     if layout == "sparse":
         return _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name,
-                            time.perf_counter() - started)
+                            time.perf_counter() - started, method)
     dense, lo, hi = _densify(path, entry, found)
     origin = origin_of(lo)
     data = dense.transpose(2, 1, 0)
@@ -261,7 +270,7 @@ def _load(path: str, entry: dict, entries: list[dict]):
         ) from None
 
 
-def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name, load_s):
+def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name, load_s, method):
     """The chosen grid as a :class:`SparseVolume` (see :func:`read_vdb`)."""
     label = f"grid '{entry['name']}' of {path}"
     active = int(found.activeVoxelCount())
@@ -273,7 +282,7 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
         raise ReaderError(f"{label} has an active box of {dims} voxels; the file is damaged")
     t0 = time.perf_counter()
     try:
-        assembler, read = _bricks(found, SCALAR_TYPES[entry["type"]], lo, dims)
+        assembler, read = _bricks(found, SCALAR_TYPES[entry["type"]], lo, dims, method)
     except MemoryError:
         raise ReaderError(f"{label}: not enough memory for its bricks; crop it first") from None
     except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
@@ -342,16 +351,15 @@ def _nonfinite_kinds(volume: SparseVolume) -> tuple[int, int]:
     return nan, inf
 
 
-def _bricks(found, dtype, lo: tuple, dims: tuple) -> tuple[Assembler, dict]:
+def _bricks(found, dtype, lo: tuple, dims: tuple, method: str = "cells") -> tuple[Assembler, dict]:
     """Walk the grid's tree a cell (128^3, a lower node) at a time and assemble its bricks.
 
     1. One probe per cell: a value depth of 2 or 3 at its first voxel means a lower node
        (mixed cell); else the whole cell holds one tile or background value.
     2. One probe per brick of each mixed cell: depth 3 means a leaf (values may vary).
     3. A uniform cell stays uniform unless a + neighbour (which its apron reaches) is mixed or
-       has another value.  Every other cell is copied in one ``copyToArray`` of 129^3 values
-       (OpenVDB fills tiles and background in blocks: about 2 ms a cell) and only its leaves,
-       and bricks whose apron reaches a leaf or another value, are tested and stored.
+       has another value.  Every other cell is copied (``method``) and only its leaves, and
+       bricks whose apron reaches a leaf or another value, are tested and stored.
     """
     lead = tuple(v & (CELL - 1) for v in lo)
     start = tuple(v - le for v, le in zip(lo, lead))  # grid origin in index space, a multiple of 128
@@ -379,6 +387,7 @@ def _bricks(found, dtype, lo: tuple, dims: tuple) -> tuple[Assembler, dict]:
         leaves[(int(cx), int(cy), int(cz))] = mask.reshape((CELL_BRICKS,) * 3)  # [x, y, z]
     empty = np.zeros((CELL_BRICKS,) * 3, dtype=bool)
     region = np.empty((CELL + 1,) * 3, dtype=dtype)  # [x, y, z], as copyToArray wants
+    brick = np.empty((9, 9, 9), dtype=dtype)
     copies = 0
     for cz in range(cz_n):
         for cy in range(cy_n):
@@ -401,12 +410,32 @@ def _bricks(found, dtype, lo: tuple, dims: tuple) -> tuple[Assembler, dict]:
                         sl = tuple(slice(CELL_BRICKS, None) if d else slice(0, CELL_BRICKS) for d in (dx, dy, dz))
                         src = tuple(slice(0, 1) if d else slice(None) for d in (dx, dy, dz))
                         mask[sl] = other[src]
-                found.copyToArray(region, ijk=(start[0] + cx * CELL, start[1] + cy * CELL, start[2] + cz * CELL))
-                copies += 1
-                replicate_outside(region, cell, dims, lead)
-                assembler.add_cell(cell, region, mask)
-    read = {"method": "openvdb value-depth walk, copyToArray per 128^3 cell", "cells": cx_n * cy_n * cz_n,
-            "mixed_cells": int(mixed.sum()), "cells_copied": copies,
+                origin = (start[0] + cx * CELL, start[1] + cy * CELL, start[2] + cz * CELL)
+                box_start = tuple(c * CELL - le for c, le in zip(cell, lead))
+                if method == "cells":
+                    found.copyToArray(region, ijk=origin)
+                    copies += 1
+                    replicate_outside(region, box_start, dims)
+                    assembler.add_cell(cell, region, mask)
+                    continue
+                # "leaves": the first voxel of every brick by accessor, then 9^3 per candidate brick
+                first = np.empty((CELL_BRICKS + 1,) * 3, dtype=dtype)
+                for i, j, k in np.ndindex(*first.shape):
+                    ijk = [min(b * 8, lim) for b, lim in zip((i, j, k), (dims[a] - 1 - box_start[a] for a in range(3)))]
+                    ijk = [max(v, -box_start[a]) for a, v in enumerate(ijk)]  # clamped into the box
+                    first[i, j, k] = value_of(tuple(o + v for o, v in zip(origin, ijk)))
+                candidates = assembler.candidates(cell, first, mask)
+                chosen = np.empty((int(candidates.sum()), 9, 9, 9), dtype=dtype)
+                for n, (bx, by, bz) in enumerate(zip(*np.nonzero(candidates))):
+                    found.copyToArray(brick, ijk=(origin[0] + int(bx) * 8, origin[1] + int(by) * 8,
+                                                  origin[2] + int(bz) * 8))
+                    copies += 1
+                    replicate_outside(brick, tuple(b + 8 * int(v) for b, v in zip(box_start, (bx, by, bz))), dims)
+                    chosen[n] = brick
+                assembler.add_bricks(cell, first[:-1, :-1, :-1], candidates, chosen)
+    unit = "128^3 cell" if method == "cells" else "9^3 brick"
+    read = {"method": f"openvdb value-depth walk, copyToArray per {unit}", "cells": cx_n * cy_n * cz_n,
+            "mixed_cells": int(mixed.sum()), "copies": copies,
             "leaves": int(sum(m.sum() for m in leaves.values()))}
     return assembler, read
 
@@ -525,6 +554,57 @@ def write_vdb(volume: Volume | SparseVolume, path: str, metadata: dict | None = 
     finally:
         if os.path.exists(temp):
             os.remove(temp)
+
+
+def value_iteration_rate(path: str, limit: int = 200_000) -> dict:
+    """Seconds per value of OpenVDB's Python value iterator over the first grid's active values.
+
+    The other way to get voxels out without densifying, measured so the benchmark can say why it
+    is not used: it yields one Python object per voxel.
+    """
+    vdb = openvdb_module()
+    grid = vdb.read(os.fspath(path), list_vdb_grids(path)[0]["name"])
+    count = 0
+    t0 = time.perf_counter()
+    for item in grid.citerOnValues():
+        count += item.count
+        if count >= limit:
+            break
+    seconds = time.perf_counter() - t0
+    return {"values": count, "seconds": seconds, "seconds_per_value": seconds / max(1, count),
+            "active_voxels": int(grid.activeVoxelCount())}
+
+
+def write_fog_pieces(path: str, pieces, voxel_size: float = 1.0, name: str = "density") -> dict:
+    """Write a float fog grid made of dense pieces, without ever holding its box (generated scenes).
+
+    Parameters
+    ----------
+    pieces : iterable of (tuple, numpy.ndarray)
+        ``(ijk, values)``: a ``(x, y, z)``-indexed float32 array placed with its first voxel at
+        index ``ijk``.  Where pieces overlap the larger value wins; zeros stay inactive.
+
+    Returns
+    -------
+    dict
+        ``active_voxels``, ``leaves`` and ``bbox`` of the grid written.
+    """
+    vdb = openvdb_module()
+    grid = vdb.FloatGrid()
+    for ijk, values in pieces:
+        values = np.ascontiguousarray(values, dtype=np.float32)
+        ijk = tuple(int(v) for v in ijk)
+        old = np.zeros_like(values)
+        grid.copyToArray(old, ijk=ijk)
+        np.maximum(values, old, out=values)
+        grid.copyFromArray(values, ijk=ijk, tolerance=0.0)
+    grid.name = name
+    grid.gridClass = vdb.GridClass.FOG_VOLUME
+    grid.transform = vdb.createLinearTransform(voxelSize=float(voxel_size))
+    vdb.write(os.fspath(path), grid)
+    lo, hi = grid.evalActiveVoxelBoundingBox()
+    return {"active_voxels": int(grid.activeVoxelCount()), "leaves": int(grid.leafCount()),
+            "bbox": [list(lo), list(hi)]}
 
 
 def _dense_grid(vdb, volume: Volume):

@@ -50,6 +50,13 @@ class Plan:
     cycles_samples: int = 16
     cycles_repeats: int = 1
     vtk_repeats: int = 5
+    # sparse
+    sparse_edge: int = 1024
+    sparse_voxels: float = 20e6
+    sparse_size: int = 512
+    sparse_repeats: int = 5
+    sparse_far_edge: int = 4096
+    sparse_rounds: int = 7
     reductions: list[str] = field(default_factory=list)
 
     def describe(self, part: str) -> dict:
@@ -84,4 +91,6 @@ def quick() -> Plan:
                 occupancy_image=16, scaling_repeats=1, limit_lanes=(1, 8), limit_repeats=1,
                 leaveout_variants=("FAST",), leaveout_repeats=1, import_n=16, import_repeats=1,
                 cycles_volumes=("engine_like",), cycles_size=16, cycles_samples=1, cycles_repeats=1,
-                vtk_repeats=1, reductions=["--quick: tiny sizes, one run each; the numbers mean nothing"])
+                vtk_repeats=1, sparse_edge=160, sparse_voxels=2e5, sparse_size=32, sparse_repeats=1,
+                sparse_far_edge=512, sparse_rounds=1,
+                reductions=["--quick: tiny sizes, one run each; the numbers mean nothing"])

@@ -205,6 +205,12 @@ def cycles(plan: Plan, out: Path, device) -> dict:
     return {"renders": rows}
 
 
+def sparse(plan: Plan, out: Path, device) -> dict:
+    from .sparse_part import run
+
+    return run(plan, out, device, _log)
+
+
 def vtk(plan: Plan, out: Path, device) -> dict:
     from .peers_vtk import render_vtk
 

@@ -160,7 +160,7 @@ def targets_md(rows: list[dict]) -> str:
         if r["met"]:
             return "met"
         v, g = r["value"], r["goal"]
-        if "within" in r["target"] or "import" in r["target"]:
+        if r.get("lower_is_better") or "within" in r["target"] or "import" in r["target"]:
             return f"**missed** by {(v / g - 1) * 100:.0f}%"
         return f"**missed**: {v / g * 100:.0f}% of the goal"
 

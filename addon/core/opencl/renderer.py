@@ -188,6 +188,7 @@ class Renderer:
         self._visible: dict[tuple, object] = {}
         self._outputs: dict[tuple, tuple] = {}
         self._converted: dict[tuple, object] = {}
+        self._layouts: dict[tuple, object] = {}
         self.uploads = 0  # volume uploads, so tests can assert reuse
         self.range_builds = 0  # brick min/max tables built
         self.visibility_builds = 0  # brick visibility tables derived from a transfer function
@@ -220,7 +221,12 @@ class Renderer:
             return self.in_layout(volume, settings.layout), None
         if variant != AUTO:
             return volume, None
-        decision = auto.choose_layout(volume, self.max_alloc_bytes)
+        key = _content_key(volume)
+        decision = self._layouts.get(key)
+        if decision is None:  # measured once per volume: the occupancy does not depend on the view
+            if len(self._layouts) >= 16:
+                self._layouts.clear()
+            decision = self._layouts[key] = auto.choose_layout(volume, self.max_alloc_bytes)
         return self.in_layout(volume, decision.layout), decision
 
     # ------------------------------------------------------------ device data
@@ -252,8 +258,8 @@ class Renderer:
         for label, nbytes in (("its values", array.nbytes), ("its brick index", index.nbytes)):
             if nbytes > limit:
                 raise DeviceError(
-                    f"volume '{volume.name}' ({what}) needs {nbytes / 2**20:.0f} MiB on the device for {label} but "
-                    f"{self.info['name']} allows {limit / 2**20:.0f} MiB per buffer: downsample on import, crop, "
+                    f"volume '{volume.name}' ({what}) needs {nbytes / 2**20:.1f} MiB on the device for {label} but "
+                    f"{self.info['name']} allows {limit / 2**20:.1f} MiB per buffer: downsample on import, crop, "
                     "or pick another device")
         self._volume = None  # release the old buffers before allocating the new ones
         mf = cl.mem_flags
@@ -443,3 +449,4 @@ class Renderer:
         self._visible.clear()
         self._outputs.clear()
         self._converted.clear()
+        self._layouts.clear()

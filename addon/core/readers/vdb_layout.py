@@ -154,8 +154,10 @@ class _Reader:
         """Bytes taken by one table: raw (``stored == 0``) or a Blosc chunk of ``plain`` bytes."""
         if stored == 0:
             stored = plain
-        elif stored < 16 or at + 16 > len(value) or struct.unpack_from("<I", value, at + 4)[0] > plain + 64:
-            # The Blosc header's uncompressed size sets a reservation: it must match the count.
+        elif stored < 16 or at + 16 > len(value) or struct.unpack_from("<I", value, at + 4)[0] > 8 * plain + 4096:
+            # The Blosc header's uncompressed size sets a reservation, so it must stay near the count.
+            # OpenVDB itself writes more than the count (128 bytes for a mask of 50 leaves), so only
+            # sizes far beyond it are damage.
             self.damaged(f"{what} delayed-load table")
         if at + stored > len(value):
             self.damaged(f"{what} delayed-load table")
