@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bricks import visible_bricks
-from .camera import RayBasis
+from .camera import RayBasis, project
 from .volume import Volume
 
 #: Skipping pays below this occupancy of visible bricks in view ...
@@ -127,15 +127,11 @@ def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tupl
     hi = np.stack(np.meshgrid(edges[0][1:], edges[1][1:], edges[2][1:], indexing="ij"), -1)
     corners = np.stack([np.where(np.array(bits, bool), hi, lo) for bits in np.ndindex(2, 2, 2)], axis=-2)
     world = corners * spacing + origin  # (bx, by, bz, 8, 3)
-    rel = world - basis.eye
-    u = rel @ basis.right / (basis.right @ basis.right)
-    v = rel @ basis.up / (basis.up @ basis.up)
+    u, v, depth = project(basis, world)
     behind = np.zeros(u.shape[:-1], bool)
     if not basis.orthographic:
-        depth = rel @ basis.forward
         behind = (depth <= 0).any(axis=-1)
-        depth = np.where(depth > 0, depth, 1.0)
-        u, v = u / depth, v / depth
+        u, v = np.where(depth > 0, u, 0.0), np.where(depth > 0, v, 0.0)
     inside = (u.max(-1) >= -1) & (u.min(-1) <= 1) & (v.max(-1) >= -1) & (v.min(-1) <= 1)
     return (inside | behind).transpose(2, 1, 0)
 

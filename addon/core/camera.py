@@ -171,6 +171,90 @@ class Camera:
                 "fov_deg": self.fov_deg, "projection": self.projection, "ortho_height": self.ortho_height}
 
 
+@dataclass(frozen=True)
+class ViewCamera:
+    """A view given by matrices, as Blender's viewport and cameras describe it: any frustum.
+
+    ``view_to_world`` is the inverse of the view matrix (the camera looks down its
+    local -z, +y up); ``projection`` maps view space to clip space (OpenGL
+    conventions, NDC -1..1).  Off-centre frusta (a lens shift, a camera view
+    panned in the viewport) come out as a ``forward`` that is not perpendicular
+    to ``right`` and ``up``: the kernels and the reference normalise
+    ``forward + u right + v up`` per ray, so they need nothing else.
+    """
+
+    view_to_world: tuple
+    projection: tuple
+    orthographic: bool
+
+    def __post_init__(self) -> None:
+        for label in ("view_to_world", "projection"):
+            m = np.asarray(getattr(self, label), dtype=np.float64)
+            if m.shape != (4, 4) or not np.isfinite(m).all():
+                raise CameraError(f"view camera {label} must be a finite 4x4 matrix")
+            object.__setattr__(self, label, tuple(tuple(float(v) for v in row) for row in m))
+        try:
+            np.linalg.inv(np.asarray(self.projection))
+        except np.linalg.LinAlgError:
+            raise CameraError("view camera projection is singular: no view") from None
+
+    def transformed(self, matrix: np.ndarray) -> ViewCamera:
+        """This view in another frame (a 4x4 affine ``matrix``, e.g. world to a volume's local frame)."""
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise CameraError("transform must be a finite 4x4 matrix")
+        return replace(self, view_to_world=tuple(map(tuple, m @ np.asarray(self.view_to_world))))
+
+    def basis(self, width: int, height: int) -> RayBasis:
+        """The ray basis for ``width`` x ``height`` pixels spanning NDC -1..1 (the matrix's frame)."""
+        if width < 1 or height < 1:
+            raise CameraError(f"image size must be at least 1x1; got {width}x{height}")
+        to_world = np.asarray(self.view_to_world)
+        unproject = np.linalg.inv(np.asarray(self.projection))
+
+        def view_point(x: float, y: float, z: float) -> np.ndarray:
+            p = unproject @ np.array([x, y, z, 1.0])
+            return p[:3] / p[3]
+
+        if self.orthographic:
+            near = [view_point(x, y, -1.0) for x, y in ((0, 0), (1, 0), (0, 1))]
+            origin = to_world @ np.append(near[0], 1.0)
+            eye = origin[:3] / origin[3]
+            axis = to_world[:3, :3] @ (view_point(0, 0, 1.0) - near[0])
+            norm = np.linalg.norm(axis)
+            if norm == 0.0:
+                raise CameraError("orthographic view has no depth: no view direction")
+            return RayBasis(eye=eye, forward=axis / norm, right=to_world[:3, :3] @ (near[1] - near[0]),
+                            up=to_world[:3, :3] @ (near[2] - near[0]), orthographic=True, width=int(width),
+                            height=int(height))
+        far = [view_point(x, y, 1.0) for x, y in ((0, 0), (1, 0), (0, 1))]  # the eye is the view-space origin
+        rotate = to_world[:3, :3]
+        return RayBasis(eye=to_world[:3, 3].copy(), forward=rotate @ far[0], right=rotate @ (far[1] - far[0]),
+                        up=rotate @ (far[2] - far[0]), orthographic=False, width=int(width), height=int(height))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description for results."""
+        return {"view_to_world": [list(r) for r in self.view_to_world], "projection": [list(r) for r in self.projection],
+                "orthographic": self.orthographic}
+
+
+def project(basis: RayBasis, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(u, v, depth)`` of world ``points`` (..., 3) in the rays' own coordinates.
+
+    Solves ``p - eye = depth (forward + u right + v up)`` (perspective) or
+    ``p - eye = depth forward + u right + v up`` (orthographic), which holds for
+    skewed bases too (off-centre frusta).
+    """
+    frame = np.stack([basis.forward, basis.right, basis.up], axis=1)  # columns
+    coeff = np.linalg.solve(frame, (np.asarray(points, dtype=np.float64) - basis.eye).reshape(-1, 3).T).T
+    coeff = coeff.reshape(np.shape(points))
+    depth, a, b = coeff[..., 0], coeff[..., 1], coeff[..., 2]
+    if basis.orthographic:
+        return a, b, depth
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return a / depth, b / depth, depth
+
+
 def box_footprint(basis: RayBasis, box_min, box_max, margin: int = 1) -> tuple[int, int, int, int]:
     """Pixel rectangle ``(x0, y0, w, h)`` holding every pixel whose ray can hit the box.
 
@@ -181,15 +265,11 @@ def box_footprint(basis: RayBasis, box_min, box_max, margin: int = 1) -> tuple[i
     """
     corners = np.array([[x, y, z] for x in (box_min[0], box_max[0]) for y in (box_min[1], box_max[1])
                         for z in (box_min[2], box_max[2])], dtype=np.float64)
-    rel = corners - basis.eye
-    r2, u2 = basis.right @ basis.right, basis.up @ basis.up
-    u = rel @ basis.right / r2
-    v = rel @ basis.up / u2
+    u, v, depth = project(basis, corners)
     if not basis.orthographic:
-        depth = rel @ basis.forward
-        if (depth <= 1e-9 * max(1.0, float(np.abs(rel).max()))).any():
+        scale = max(1.0, float(np.abs(corners - basis.eye).max())) / float(np.linalg.norm(basis.forward))
+        if (depth <= 1e-9 * scale).any():
             return 0, 0, basis.width, basis.height
-        u, v = u / depth, v / depth
     # Pixel centre px sits at u = 2 (px + 1/2) / W - 1, and row py at v = 1 - 2 (py + 1/2) / H.
     px = (u + 1.0) * basis.width / 2.0 - 0.5
     py = (1.0 - v) * basis.height / 2.0 - 0.5

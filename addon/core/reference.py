@@ -116,6 +116,40 @@ def _check_table(table) -> np.ndarray:
     return t
 
 
+def classify(lut: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Table entries at normalised values ``s`` (not NaN) by linear interpolation: ``(n, 4)``."""
+    last_entry = len(lut) - 1
+    f = s * last_entry
+    k = np.clip(np.floor(f), 0, last_entry - 1).astype(np.int64)
+    w = (f - k)[:, None]
+    return (1.0 - w) * lut[k] + w * lut[k + 1]
+
+
+def shade_samples(sampler, lut: np.ndarray, p: np.ndarray, s: np.ndarray, ray_dir: np.ndarray, spacing: np.ndarray,
+                  h: float, sh) -> tuple[np.ndarray, np.ndarray]:
+    """Premultiplied shaded colour ``alpha' * shaded`` ``(n, 3)`` and optical depth ``tau`` ``(n,)`` of samples.
+
+    ``p``: index coordinates, ``s``: their (finite) values, ``ray_dir``: unit ray directions in
+    the volume's frame (the headlight is ``-ray_dir``), ``h``: the smallest spacing.
+    """
+    entry = classify(lut, s)
+    rgb, tau = entry[:, :3], entry[:, 3]
+    # Gradient: central differences one voxel along each axis, per smallest voxel.
+    g = np.empty((len(p), 3))
+    for a in range(3):
+        offset = np.eye(3)[a]
+        g[:, a] = (sampler(p + offset) - sampler(p - offset)) / (2.0 * spacing[a]) * h
+    g[np.isnan(g).any(axis=1)] = 0.0
+    g2 = np.einsum("ij,ij->i", g, g)
+    gl = np.abs(np.einsum("ij,ij->i", g, -ray_dir))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.where(g2 > 0.0, gl / np.sqrt(g2), 0.0)
+    lit = rgb * (sh.ambient + sh.diffuse * c)[:, None] + (sh.specular * c ** sh.shininess)[:, None]
+    m = (g2 / (g2 + sh.gradient_epsilon ** 2))[:, None]
+    shaded = (1.0 - m) * rgb + m * lit
+    return -np.expm1(-tau)[:, None] * shaded, tau
+
+
 def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, settings: RenderSettings, *,
                      ert: bool = False) -> ReferenceResult:
     """Render ``volume`` by the rendering model in float64.
@@ -147,14 +181,12 @@ def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, setting
     lut = _check_table(table)
     if volume.layout == "sparse":
         volume = volume.to_dense()  # the reference reads a dense box: small volumes only (tests, sweeps)
-    last_entry = len(lut) - 1
     sampler = _Trilinear(volume.normalized())
     spacing = np.asarray(volume.spacing, dtype=np.float64)
     origin = np.asarray(volume.origin, dtype=np.float64)
     h = volume.min_spacing
     dt = settings.step * h
     sh = settings.shading
-    offsets = np.eye(3)  # one voxel along x, y, z in index coordinates
 
     o, d = (a.reshape(-1, 3) for a in basis.rays())
     t0, t1 = clip_rays(o, d, volume.box_min, volume.box_max)
@@ -180,30 +212,10 @@ def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, setting
         ok = ~np.isnan(s)  # a NaN sample is transparent and never shaded
         idx, p, s, ray_dir = active[ok], p[ok], s[ok], d[active[ok]]
         shaded_count += idx.size
-
-        # Classification: linear interpolation between table entries.
-        f = s * last_entry
-        k = np.clip(np.floor(f), 0, last_entry - 1).astype(np.int64)
-        w = (f - k)[:, None]
-        entry = (1.0 - w) * lut[k] + w * lut[k + 1]
-        rgb, tau = entry[:, :3], entry[:, 3]
-
-        # Gradient: central differences one voxel along each axis, per smallest voxel.
-        g = np.empty((idx.size, 3))
-        for a in range(3):
-            g[:, a] = (sampler(p + offsets[a]) - sampler(p - offsets[a])) / (2.0 * spacing[a]) * h
-        g[np.isnan(g).any(axis=1)] = 0.0
-        g2 = np.einsum("ij,ij->i", g, g)
-        gl = np.abs(np.einsum("ij,ij->i", g, -ray_dir))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = np.where(g2 > 0.0, gl / np.sqrt(g2), 0.0)
-        lit = rgb * (sh.ambient + sh.diffuse * c)[:, None] + (sh.specular * c ** sh.shininess)[:, None]
-        m = (g2 / (g2 + sh.gradient_epsilon ** 2))[:, None]
-        shaded = (1.0 - m) * rgb + m * lit
+        weight, tau = shade_samples(sampler, lut, p, s, ray_dir, spacing, h, sh)
 
         # Front-to-back compositing with accumulated optical depth.
-        transmittance = np.exp(-depth[idx])
-        colour[idx] += (transmittance * -np.expm1(-tau))[:, None] * shaded
+        colour[idx] += np.exp(-depth[idx])[:, None] * weight
         depth[idx] += tau
 
         if ert:

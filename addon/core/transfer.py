@@ -229,11 +229,18 @@ def preset_for(volume) -> TransferFunction:
 
     Hounsfield data shows as a minimum near or below -1000 (air); other
     volumes get the industrial-CT ramp on the normalised axis, fog volumes
-    (float data starting at 0 with mostly empty space) the smoke preset.
+    (float data starting at 0 with mostly empty space) the smoke preset.  The
+    opacity onset then comes from the volume's histogram, so a background that is
+    not the minimum does not show as fog (:func:`~.first_look.fit_onset`; its
+    decision is in ``meta["first_look"]``).
     """
+    from .first_look import fit_onset
+
     lo, hi = volume.value_range
     if lo <= -500 and hi >= 300:
-        return preset("ct-soft-tissue")
-    if volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb":
-        return preset("smoke")
-    return preset("industrial-ct")
+        base = preset("ct-soft-tissue")
+    elif volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb":
+        base = preset("smoke")
+    else:
+        base = preset("industrial-ct")
+    return fit_onset(base, volume)

@@ -137,6 +137,31 @@ def _table_key(table: np.ndarray) -> str:
     return hashlib.blake2b(table.tobytes(), digest_size=16).hexdigest()
 
 
+def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None) -> np.ndarray:
+    """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``)."""
+    x0, y0, rw, rh = rect
+    params = np.zeros((), dtype=PARAMS_DTYPE)
+    params["eye"][:3], params["eye"][3] = basis.eye, float(basis.orthographic)
+    params["forward"][:3], params["right"][:3], params["up"][:3] = basis.forward, basis.right, basis.up
+    params["box_min"][:3], params["box_max"][:3] = volume.box_min, volume.box_max
+    params["spacing"][:3], params["spacing"][3] = volume.spacing, volume.min_spacing
+    params["origin"][:3], params["origin"][3] = volume.origin, settings.step * volume.min_spacing
+    sh = settings.shading
+    params["shading"] = (sh.ambient, sh.diffuse, sh.specular, sh.shininess)
+    stop = np.inf if settings.ert_threshold >= 1.0 else -np.log1p(-settings.ert_threshold)
+    params["misc"] = (sh.gradient_epsilon ** 2, stop, scale, offset)
+    params["dims"] = (*volume.shape_xyz, settings.max_steps)
+    params["image"] = (settings.width, settings.height, x0, y0)
+    if volume.layout == "sparse":
+        params["rect"] = (rw, rh, 8, 0)
+        params["lead"] = (*volume.lead, 0)
+        params["cells"] = (*volume.cells_xyz, volume.top.size)
+    else:
+        params["rect"] = (rw, rh, settings.brick, 0)
+        params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
+    return params
+
+
 class Renderer:
     """Ray-casts volumes on one OpenCL device.
 
@@ -374,25 +399,7 @@ class Renderer:
                           else (0, 0, settings.width, settings.height))
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
 
-        params = np.zeros((), dtype=PARAMS_DTYPE)
-        params["eye"][:3], params["eye"][3] = basis.eye, float(basis.orthographic)
-        params["forward"][:3], params["right"][:3], params["up"][:3] = basis.forward, basis.right, basis.up
-        params["box_min"][:3], params["box_max"][:3] = volume.box_min, volume.box_max
-        params["spacing"][:3], params["spacing"][3] = volume.spacing, volume.min_spacing
-        params["origin"][:3], params["origin"][3] = volume.origin, dt
-        sh = settings.shading
-        params["shading"] = (sh.ambient, sh.diffuse, sh.specular, sh.shininess)
-        stop = np.inf if settings.ert_threshold >= 1.0 else -np.log1p(-settings.ert_threshold)
-        params["misc"] = (sh.gradient_epsilon ** 2, stop, scale, offset)
-        params["dims"] = (*volume.shape_xyz, settings.max_steps)
-        params["image"] = (settings.width, settings.height, x0, y0)
-        if sparse:
-            params["rect"] = (rw, rh, 8, 0)
-            params["lead"] = (*volume.lead, 0)
-            params["cells"] = (*volume.cells_xyz, volume.top.size)
-        else:
-            params["rect"] = (rw, rh, settings.brick, 0)
-            params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
+        params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims)
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
                    "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
