@@ -82,14 +82,18 @@ def box_corners(modules, obj) -> np.ndarray:
 
 
 def core_projection(basis, points: np.ndarray) -> np.ndarray:
-    """Frame coordinates (0..1, y up) of local points under the core ray convention (u, v in NDC)."""
-    rel = points - basis.eye
-    u = rel @ basis.right / (basis.right @ basis.right)
-    v = rel @ basis.up / (basis.up @ basis.up)
-    if not basis.orthographic:
-        depth = rel @ basis.forward
-        assert (depth > 0).all(), "the test camera must see the whole box"
-        u, v = u / depth, v / depth
+    """Frame coordinates (0..1, y up) of local points under the core ray convention (u, v in NDC).
+
+    Solves ``p - eye = s (forward + u right + v up)`` (or ``s forward + u right + v up`` for an
+    orthographic basis), which also holds for the skewed basis of an off-centre frustum.
+    """
+    frame = np.stack([basis.forward, basis.right, basis.up], axis=1)
+    s, a, b = np.linalg.solve(frame, (points - basis.eye).T)
+    if basis.orthographic:
+        u, v = a, b
+    else:
+        assert (s > 0).all(), "the test camera must see the whole box"
+        u, v = a / s, b / s
     return np.stack([(u + 1) / 2, (v + 1) / 2], axis=1)
 
 
@@ -155,13 +159,23 @@ def test_pixel_aspect_follows_the_scene_frame(clean_scene, modules, volume_obj):
     assert np.abs(ours - blender_projection(clean_scene, cam, volume_obj, corners)).max() < 1e-6
 
 
+@pytest.mark.parametrize("fit, size", [("AUTO", (W, H)), ("VERTICAL", (H, W))])
+def test_a_perspective_lens_shift_frames_like_blender(clean_scene, modules, volume_obj, fit, size):
+    width, height = size
+    clean_scene.render.resolution_x, clean_scene.render.resolution_y = width, height
+    cam = add_camera(clean_scene, volume_obj, "PERSP", fit, shift=(0.12, -0.07))
+    camera = modules("blender.camera_bridge").from_blender_camera(cam, volume_obj, width, height)
+    assert type(camera).__name__ == "ViewCamera", "an off-axis frustum comes from Blender's projection matrix"
+    corners = box_corners(modules, volume_obj)
+    ours = core_projection(camera.basis(width, height), corners)
+    theirs = blender_projection(clean_scene, cam, volume_obj, corners)
+    assert np.abs(ours - theirs).max() < 1e-6, (ours, theirs)
+
+
 def test_refusals_are_clear(clean_scene, modules, volume_obj):
     bridge = modules("blender.camera_bridge")
     camera_error = modules("core.errors").CameraError
-    cam = add_camera(clean_scene, volume_obj, "PERSP", "AUTO", shift=(0.1, 0.0))
-    with pytest.raises(camera_error, match="lens shift"):
-        bridge.from_blender_camera(cam, volume_obj, W, H)
-    cam.data.shift_x = 0.0
+    cam = add_camera(clean_scene, volume_obj, "PERSP", "AUTO")
     cam.data.type = "PANO"
     with pytest.raises(camera_error, match="not supported"):
         bridge.from_blender_camera(cam, volume_obj, W, H)

@@ -131,10 +131,10 @@ def test_unregister_drops_cached_voxels(blender, tmp_path):
     np.save(path, np.arange(8**3, dtype=np.float32).reshape(8, 8, 8))
     assert bpy.ops.volray.import_volume(filepath=str(path)) == {"FINISHED"}
     objects = importlib.import_module(f"{blender}.addon.blender.volume_objects")
-    assert objects._VOXELS
+    assert objects.cached_bytes() > 0
     try:
         addon_utils.disable(blender, default_set=True)
-        assert not objects._VOXELS
+        assert objects.cached_bytes() == 0
     finally:
         addon_utils.enable(blender, default_set=True)
     vol = objects.voxels_of(bpy.context.active_object)  # read back from the cached .vdb

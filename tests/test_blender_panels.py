@@ -101,6 +101,7 @@ class LayoutRecorder:
         rna = _operator_rna(operator)
         assert property in rna.properties and rna.properties[property].type == "ENUM"
         self.log.append(("operator_menu_enum", operator, property))
+        return OperatorButton(operator, self.log)  # Blender returns the button's operator properties
 
     def label(self, **kwargs):
         self._check_call("label", kwargs)
@@ -360,3 +361,37 @@ def test_ramp_survives_save_and_reopen(clean_scene, tmp_path):
     props = bpy.context.scene.volray
     assert props.transfer == "RAMP" and props.ramp is not None
     assert len(props.ramp.color_ramp.elements) == 3
+
+
+# ---------------------------------------------------------------------- the render engine's panels
+def test_render_properties_and_object_data_panels_draw(clean_scene, npy_volume):
+    import bpy
+
+    clean_scene.render.engine = "VOLRAY"
+    log = draw("VOLRAY_PT_engine")
+    assert "Renders volume objects only: meshes are not rendered" in labels(log)
+    for name in ("engine_variant", "layout_choice", "step", "ert_threshold", "device"):
+        assert ("prop", name) in log
+    clean_scene.render.film_transparent = False
+    if clean_scene.world is None:
+        clean_scene.world = bpy.data.worlds.new("World")
+    log = draw("VOLRAY_PT_engine_film")
+    assert ("prop", "film_transparent") in log and ("prop", "color") in log
+    clean_scene.render.film_transparent = True
+    assert ("prop", "color") not in draw("VOLRAY_PT_engine_film")
+
+    obj = import_volume(bpy, npy_volume)
+    assert bpy.types.VOLRAY_PT_volume_transfer.poll(bpy.context)
+    log = draw("VOLRAY_PT_volume_transfer")
+    assert ("prop", "transfer") in log and any(text.startswith("Scene default") for text in labels(log))
+    obj.volray.transfer = "RAMP"
+    log = draw("VOLRAY_PT_volume_transfer")
+    assert ("operator_property", "volray.ramp_from_preset", "target", "OBJECT") in log
+    assert "No ramp yet: pick Ramp from Preset" in labels(log)
+    assert bpy.ops.volray.ramp_from_preset(preset="ct-bone", target="OBJECT") == {"FINISHED"}
+    assert obj.volray.ramp.name == f"Volray Transfer {obj.name}" and clean_scene.volray.ramp is None
+    log = draw("VOLRAY_PT_volume_transfer")
+    assert any(e[0] == "template_color_ramp" for e in log)
+    assert ("operator_property", "volray.ramp_fit_window", "target", "OBJECT") in log
+    assert bpy.ops.volray.ramp_fit_window(target="OBJECT") == {"FINISHED"}
+    assert obj.volray.ramp_space == "DATA" and obj.volray.ramp_window_max == 200.0

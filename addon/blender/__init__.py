@@ -8,18 +8,19 @@ from __future__ import annotations
 
 import bpy
 
-from . import panels, preferences, properties
+from . import engine, panels, preferences, properties
 from .ops import CLASSES as OPERATOR_CLASSES
 from .ops.import_volume import VOLRAY_FH_import_volume, menu_import
 
 CLASSES = (*preferences.CLASSES, *properties.CLASSES, *OPERATOR_CLASSES, VOLRAY_FH_import_volume,
-           *panels.CLASSES)
+           *panels.CLASSES, engine.VolrayRenderEngine)
 
 
 def register() -> None:
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     properties.register_properties()
+    engine.register_engine()
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
 
 
@@ -28,6 +29,7 @@ def unregister() -> None:
     from .volume_objects import forget_voxels
 
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    engine.unregister_engine()
     properties.unregister_properties()
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -12,9 +12,11 @@ matrix.  The frame follows Blender's own rules
   ``VERTICAL`` with ``sensor_height``;
 * lens shift moves the frame by ``shift`` times the fitted edge.
 
-An orthographic shift is a plain sideways move of the eye, so it is
-supported; a perspective shift is an off-axis frustum, which the core's
-symmetric ray basis cannot express, so it is refused with a clear message.
+An orthographic shift is a plain sideways move of the eye; a perspective
+shift is an off-axis frustum, which comes from Blender's own projection
+matrix (``calc_matrix_camera``) as a :class:`~..core.camera.ViewCamera`.  The
+viewport's view does too (its window and view matrices), whatever it is:
+perspective, orthographic or looking through the camera, zoomed and panned.
 Images have square pixels: the frame's aspect ratio is the image's.
 """
 
@@ -24,8 +26,9 @@ import math
 
 import numpy as np
 
-from ..core.camera import Camera
+from ..core.camera import Camera, ViewCamera
 from ..core.errors import CameraError
+from ..core.scene import similarity_scale
 
 #: The 3D Viewport frames its view as a 36 mm sensor at twice the zoom (Blender's
 #: ``CAMERA_PARAM_ZOOM_INIT_PERSP``): 72 mm across the wider edge.
@@ -83,16 +86,7 @@ def check_similarity(matrix: np.ndarray, what: str) -> None:
     rotation, translation and *uniform* scale only; a mirror would flip the
     image.
     """
-    m3 = matrix[:3, :3]
-    det = float(np.linalg.det(m3))
-    if not np.isfinite(det) or abs(det) < 1e-30:
-        raise CameraError(f"{what} has a degenerate transform (zero scale): fix its scale")
-    if det < 0:
-        raise CameraError(f"{what} is mirrored (negative scale): use positive scale to render it")
-    s2 = det ** (2.0 / 3.0)
-    if not np.allclose(m3.T @ m3, s2 * np.eye(3), rtol=1e-5, atol=1e-5 * s2):
-        raise CameraError(f"{what} has a non-uniform scale or shear: apply it or use the same scale on "
-                          "every axis to render it")
+    similarity_scale(matrix, what)
 
 
 def _to_local(cam: Camera, volume_obj) -> Camera:
@@ -101,7 +95,7 @@ def _to_local(cam: Camera, volume_obj) -> Camera:
     return cam.transformed(np.linalg.inv(world))
 
 
-def from_blender_camera(cam_obj, volume_obj, width: int, height: int) -> Camera:
+def from_blender_camera(cam_obj, volume_obj, width: int, height: int, depsgraph=None):
     """The scene camera ``cam_obj`` as seen from ``volume_obj``'s local frame.
 
     Parameters
@@ -117,8 +111,25 @@ def from_blender_camera(cam_obj, volume_obj, width: int, height: int) -> Camera:
     Raises
     ------
     CameraError
-        No camera, a panoramic camera, a perspective lens shift, or a volume
-        object with non-uniform or mirrored scale.
+        No camera, a panoramic camera, or a volume object with non-uniform or
+        mirrored scale.
+    """
+    return _to_local(scene_camera(cam_obj, width, height, depsgraph), volume_obj)
+
+
+def _rigid(matrix: np.ndarray) -> np.ndarray:
+    """``matrix`` without its scale: unit axes, same position (a camera object's scale is not part of the view)."""
+    out = matrix.copy()
+    for a in range(3):
+        out[:3, a] = _unit(matrix[:3, a])
+    return out
+
+
+def scene_camera(cam_obj, width: int, height: int, depsgraph=None):
+    """The camera object ``cam_obj`` in world coordinates, framing a ``width`` x ``height`` image.
+
+    A perspective lens shift gives a :class:`ViewCamera` from Blender's own projection matrix,
+    anything else a :class:`Camera` (the two agree where both apply).
     """
     if cam_obj is None or cam_obj.type != "CAMERA":
         raise CameraError("the scene has no camera: add one, or choose Orbit or Current View")
@@ -136,12 +147,25 @@ def from_blender_camera(cam_obj, volume_obj, width: int, height: int) -> Camera:
             eye = eye + (data.shift_x * right + data.shift_y * up) * data.ortho_scale
         cam = Camera(tuple(eye), tuple(eye + forward), tuple(up), projection="orthographic",
                      ortho_height=2.0 * half_h)
+    elif data.shift_x or data.shift_y:
+        import bpy
+
+        graph = depsgraph or bpy.context.evaluated_depsgraph_get()
+        projection = _matrix(cam_obj.calc_matrix_camera(graph, x=width, y=height))
+        cam = ViewCamera(_rigid(world), projection, orthographic=False)
     else:
-        if data.shift_x or data.shift_y:
-            raise CameraError(f"camera '{cam_obj.name}' has a lens shift ({data.shift_x:g}, {data.shift_y:g}), "
-                              "which Volray cannot render with a perspective camera: set Shift X and Y to 0")
         cam = Camera(tuple(eye), tuple(eye + forward), tuple(up), fov_deg=math.degrees(2.0 * math.atan(half_h)))
-    return _to_local(cam, volume_obj)
+    return cam
+
+
+def viewport_camera(region_3d) -> ViewCamera:
+    """The 3D Viewport's view (``region_3d``) in world coordinates, from its own matrices.
+
+    Its window matrix already holds the lens, zoom, offset and, in camera view, the camera's
+    frame and shift; the region's size is the image's.
+    """
+    return ViewCamera(np.linalg.inv(_matrix(region_3d.view_matrix)), _matrix(region_3d.window_matrix),
+                      orthographic=not region_3d.is_perspective)
 
 
 def from_view(region_3d, volume_obj, width: int, height: int, lens: float = 50.0, scene=None) -> Camera:

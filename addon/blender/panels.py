@@ -65,21 +65,7 @@ class VOLRAY_PT_transfer(bpy.types.Panel):
         layout = self.layout
         props = context.scene.volray
         layout.prop(props, "transfer", text="")
-        layout.operator_menu_enum("volray.ramp_from_preset", "preset", text="Ramp from Preset", icon="COLOR")
-        tex = props.ramp
-        if tex is None or tex.color_ramp is None:
-            if props.transfer == "RAMP":
-                layout.label(text="No ramp yet: pick Ramp from Preset", icon="ERROR")
-            return
-        col = layout.column()
-        col.active = props.transfer == "RAMP"  # greyed out, not hidden, while a preset is used
-        col.template_color_ramp(tex, "color_ramp", expand=True)
-        col.prop(props, "ramp_space", expand=True)
-        if props.ramp_space == "DATA":
-            row = col.row(align=True)
-            row.prop(props, "ramp_window_min", text="Min")
-            row.prop(props, "ramp_window_max", text="Max")
-            col.operator("volray.ramp_fit_window", icon="FULLSCREEN_EXIT")
+        draw_ramp(layout, props, "SCENE")
 
 
 class VOLRAY_PT_render_settings(bpy.types.Panel):
@@ -175,4 +161,103 @@ class VOLRAY_PT_results(bpy.types.Panel):
         layout.operator("volray.export_table", icon="EXPORT")
 
 
-CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_results)
+def draw_ramp(layout, owner, target: str) -> None:
+    """A transfer function's preset menu and colour ramp (scene's or a volume object's)."""
+    row = layout.row(align=True)
+    op = row.operator_menu_enum("volray.ramp_from_preset", "preset", text="Ramp from Preset", icon="COLOR")
+    op.target = target
+    tex = owner.ramp
+    if tex is None or tex.color_ramp is None:
+        if owner.transfer == "RAMP":
+            layout.label(text="No ramp yet: pick Ramp from Preset", icon="ERROR")
+        return
+    col = layout.column()
+    col.active = owner.transfer == "RAMP"
+    col.template_color_ramp(tex, "color_ramp", expand=True)
+    col.prop(owner, "ramp_space", expand=True)
+    if owner.ramp_space == "DATA":
+        row = col.row(align=True)
+        row.prop(owner, "ramp_window_min", text="Min")
+        row.prop(owner, "ramp_window_max", text="Max")
+        col.operator("volray.ramp_fit_window", icon="FULLSCREEN_EXIT").target = target
+
+
+class VolrayEnginePanel:
+    """Shown in Render Properties when the render engine is Volray."""
+
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    COMPAT_ENGINES = {"VOLRAY"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class VOLRAY_PT_engine(VolrayEnginePanel, bpy.types.Panel):
+    """The render engine's settings: variant, layout, sampling, early termination, device."""
+
+    bl_label = "Volray"
+    bl_idname = "VOLRAY_PT_engine"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        props = context.scene.volray
+        col = layout.column()
+        col.label(text="Renders volume objects only: meshes are not rendered", icon="INFO")
+        col.prop(props, "engine_variant")
+        col.prop(props, "layout_choice")
+        col = layout.column(align=True)
+        col.prop(props, "step")
+        col.prop(props, "ert_threshold")
+        col.prop(props, "brick")
+        layout.prop(props, "device")
+
+
+class VOLRAY_PT_engine_film(VolrayEnginePanel, bpy.types.Panel):
+    """What is behind the volumes: nothing (transparent film) or the world's colour."""
+
+    bl_label = "Film"
+    bl_idname = "VOLRAY_PT_engine_film"
+    bl_parent_id = "VOLRAY_PT_engine"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        scene = context.scene
+        layout.prop(scene.render, "film_transparent", text="Transparent")
+        if not scene.render.film_transparent:
+            if scene.world is not None:
+                layout.prop(scene.world, "color", text="World Colour")
+            else:
+                layout.label(text="No world: black behind the volumes")
+
+
+class VOLRAY_PT_volume_transfer(bpy.types.Panel):
+    """A volume object's own transfer function (Properties editor > Object Data)."""
+
+    bl_label = "Volray Transfer Function"
+    bl_idname = "VOLRAY_PT_volume_transfer"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.object
+        return obj is not None and obj.type == "VOLUME"
+
+    def draw(self, context):
+        layout = self.layout
+        own = context.object.volray
+        layout.prop(own, "transfer", text="")
+        if own.transfer == "SCENE":
+            layout.label(text=f"Scene default: {context.scene.volray.transfer}", icon="SCENE_DATA")
+            return
+        draw_ramp(layout, own, "OBJECT")
+
+
+CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_results, VOLRAY_PT_engine,
+           VOLRAY_PT_engine_film, VOLRAY_PT_volume_transfer)

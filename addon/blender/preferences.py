@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import IntProperty, StringProperty
 
 #: The extension's package (``bl_ext.<repo>.volray``): this module lives in ``<package>.addon.blender``.
 PACKAGE = __package__.rsplit(".", 2)[0]
@@ -21,10 +21,15 @@ class VolrayPreferences(bpy.types.AddonPreferences):
                               description="Where converted VDB files are written; empty: beside the saved .blend, "
                                           "else the extension's user folder")
 
+    memory_mb: IntProperty(name="Voxel Memory (MB)", default=4096, min=64, max=1 << 20,
+                           description="Voxels kept in memory between renders (the frames of a sequence already "
+                                       "read, other volumes): beyond this the least recently used are dropped")
+
     def draw(self, context):
         layout = self.layout
         layout.prop(self, "device")
         layout.prop(self, "cache_dir")
+        layout.prop(self, "memory_mb")
         layout.operator("volray.device_info", icon="INFO")
 
 

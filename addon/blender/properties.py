@@ -1,7 +1,7 @@
-"""Scene properties: the render settings the panel edits and the results table it shows.
+"""Scene and object properties: render settings, per-volume transfer functions, the results table.
 
-Both live on the scene, so they are saved in the .blend file and a reopened
-file shows its table again.
+All live in datablocks (scene, object), so they are saved in the .blend file and
+a reopened file renders and shows its table as before.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.settings import CHOICES
+from ..core.settings import CHOICES, LAYOUTS
 from ..core.transfer import PRESETS
 
 PRESET_ITEMS = [("auto", "Auto", "Pick a preset from the volume's values (CT window for Hounsfield units)")] + [
@@ -33,6 +33,18 @@ RAMP_SPACE_ITEMS = [
     ("DATA", "Data Window", ("Ramp 0..1 spans Window Min..Max in data units (Hounsfield units for CT), the "
                              "same for every volume")),
 ]
+
+#: A volume object's own transfer function, or the scene's.
+OBJECT_TRANSFER_ITEMS = [("SCENE", "Scene Default", "Use the scene's transfer function (Volray tab > Transfer Function)")
+                         ] + TRANSFER_ITEMS
+
+#: What the render engine runs: AUTO (measures the scene and picks) or one variant.
+ENGINE_VARIANT_ITEMS = [("AUTO", "AUTO", "Measure the scene and pick the variant, brick size and layout")] + [
+    (v, v, f"Always render with {v}") for v in CHOICES if v != "AUTO"]
+
+LAYOUT_ITEMS = [(name.upper(), name.title(), text) for name, text in zip(LAYOUTS, (
+    "The volume's own layout; AUTO measures and picks", "The whole box on the device",
+    "The non-constant bricks on the device"))]
 
 CAMERA_ITEMS = [
     ("SCENE", "Scene Camera", "Render from the scene's active camera"),
@@ -81,6 +93,11 @@ class VolraySettings(bpy.types.PropertyGroup):
     repeats: IntProperty(name="Repeats", default=3, min=1, max=50, description="Timed runs per measurement")
     evic: FloatProperty(name="EVIC", default=-1.0, description="EVIC of the active volume (-1: not computed)")
     evic_volume: StringProperty(name="EVIC Volume", default="")
+    engine_variant: EnumProperty(name="Variant", items=ENGINE_VARIANT_ITEMS, default="AUTO",
+                                 description="What the Volray render engine runs for F12, animations and the "
+                                             "viewport (several volumes in one image are always marched jointly)")
+    layout_choice: EnumProperty(name="Layout", items=LAYOUT_ITEMS, default="AUTO",
+                                description="How volumes are held on the device")
 
 
 for _variant in CHOICES:  # one checkbox per variant (and AUTO); BVR and FAST on by default
@@ -123,14 +140,31 @@ class VolrayResults(bpy.types.PropertyGroup):
     json: StringProperty(name="JSON", description="The full results object, as the render script writes it")
 
 
-CLASSES = (VolraySettings, VolrayRun, VolrayResults)
+class VolrayObjectSettings(bpy.types.PropertyGroup):
+    """A volume object's own transfer function (Properties editor > Object Data > Volray)."""
+
+    transfer: EnumProperty(name="Transfer Function", items=OBJECT_TRANSFER_ITEMS, default="SCENE",
+                           description="This volume's transfer function: the scene's, a preset, or its own ramp")
+    ramp: PointerProperty(type=bpy.types.Texture, name="Colour Ramp",
+                          description="Texture whose colour ramp is this volume's transfer function")
+    ramp_space: EnumProperty(name="Ramp Span", items=RAMP_SPACE_ITEMS, default="NORMALIZED",
+                             description="What the ramp's 0..1 positions stand for")
+    ramp_window_min: FloatProperty(name="Window Min", default=-1000.0,
+                                   description="Data value at ramp position 0 (Data Window)")
+    ramp_window_max: FloatProperty(name="Window Max", default=3000.0,
+                                   description="Data value at ramp position 1 (Data Window)")
+
+
+CLASSES = (VolraySettings, VolrayRun, VolrayResults, VolrayObjectSettings)
 
 
 def register_properties() -> None:
     bpy.types.Scene.volray = PointerProperty(type=VolraySettings)
     bpy.types.Scene.volray_results = PointerProperty(type=VolrayResults)
+    bpy.types.Object.volray = PointerProperty(type=VolrayObjectSettings)
 
 
 def unregister_properties() -> None:
+    del bpy.types.Object.volray
     del bpy.types.Scene.volray_results
     del bpy.types.Scene.volray

@@ -31,11 +31,13 @@ MAX_STOPS = 32
 RAMP_SAMPLES = 257
 
 
-def ramp_texture(props, create: bool = False):
-    """The texture owning the ramp, or None; ``create`` makes (or re-adopts) "Volray Transfer"."""
+def ramp_texture(props, create: bool = False, name: str | None = None):
+    """The texture owning the ramp, or None; ``create`` makes (or re-adopts) "Volray Transfer"
+    (or ``name``: a volume object's own ramp is "Volray Transfer <object>")."""
     tex = props.ramp
     if tex is None and create:
-        tex = bpy.data.textures.get(RAMP_NAME) or bpy.data.textures.new(RAMP_NAME, type="BLEND")
+        name = name or RAMP_NAME
+        tex = bpy.data.textures.get(name) or bpy.data.textures.new(name, type="BLEND")
         props.ramp = tex
     if tex is not None and create:
         tex.use_color_ramp = True  # allocates the ramp
@@ -120,3 +122,20 @@ def transfer_for(props) -> str | TransferFunction:
     if props.transfer == "RAMP":
         return ramp_transfer(props)
     return props.transfer
+
+
+def object_transfer(obj, scene_props) -> str | TransferFunction:
+    """A volume object's own transfer function, or the scene's when it has none ("Scene Default")."""
+    own = getattr(obj, "volray", None)
+    if own is None or own.transfer == "SCENE":
+        return transfer_for(scene_props)
+    return transfer_for(own)
+
+
+def resolve_transfer(spec: str | TransferFunction, volume) -> TransferFunction:
+    """The core function of ``spec`` for ``volume``: ``"auto"`` measures it (``preset_for``)."""
+    from ..core.transfer import preset_for, resolve
+
+    if isinstance(spec, TransferFunction):
+        return spec
+    return preset_for(volume) if spec == "auto" else resolve(spec)

@@ -17,11 +17,23 @@ from ..core.errors import VolrayError
 from ..core.importing import ImportPlan
 from ..core.sparse import SparseVolume
 from ..core.volume import Volume
+from ..core.voxel_cache import VoxelCache
 from .preferences import PACKAGE, preferences
 
-#: Voxels of the objects rendered this session, keyed by (file, grid name, grid index); the index tells
-#: apart grids with the same name (Houdini writes several "density" grids to one file).
-_VOXELS: dict[tuple[str, str, int], Volume | SparseVolume] = {}
+#: Voxels read this session, keyed by (file, grid name, grid index); the index tells apart grids with the
+#: same name (Houdini writes several "density" grids to one file).  Bounded by the preferences' Voxel
+#: Memory: scrubbing back through a sequence already read costs nothing.
+VOXELS = VoxelCache(4096 << 20)
+
+
+def _budget() -> int:
+    prefs = preferences(bpy.context)
+    return (prefs.memory_mb << 20) if prefs is not None else VOXELS.budget
+
+
+def cached_bytes() -> int:
+    """Memory held by the voxels kept in this session."""
+    return VOXELS.bytes()
 
 
 def cache_dir(context) -> Path:
@@ -82,7 +94,8 @@ def create_volume_object(context, plan: ImportPlan, scale: float) -> bpy.types.O
             bpy.data.volumes.remove(data)
         plan.discard()
         raise
-    _VOXELS[(str(Path(plan.vdb_path).resolve()), plan.grid, index)] = volume
+    VOXELS.budget = _budget()
+    VOXELS.put((str(Path(plan.vdb_path).resolve()), plan.grid, index), volume)
     return obj
 
 
@@ -101,27 +114,44 @@ def active_grid_name(data) -> str:
     return "density"
 
 
-def voxels_of(obj) -> Volume | SparseVolume:
-    """The voxels of a volume object, read once per session."""
+def volume_file(obj, depsgraph=None) -> tuple[str, str, int]:
+    """``(file, grid name, grid index)`` of a volume object for the current frame.
+
+    A Volume datablock that is a sequence (Blender's own import of ``name_0001.vdb`` ...) names
+    the current frame's file on its evaluated copy (``grids.frame_filepath``), after the frame's
+    sequence mode, start, offset and duration; ``depsgraph`` evaluates it (default: the context's).
+    """
     if not is_volray_volume(obj):
         raise VolrayError("the active object is not a volume: import one with Volray or select a volume object")
+    original = getattr(obj, "original", obj)
+    data = original.data
+    path = None
+    if data.is_sequence:
+        graph = depsgraph or bpy.context.evaluated_depsgraph_get()
+        evaluated = original.evaluated_get(graph).data
+        evaluated.grids.load()
+        path = evaluated.grids.frame_filepath or None
+        if not path:
+            raise VolrayError(f"the sequence '{data.name}' has no file for frame {graph.scene.frame_current} "
+                              "(see its Frame Start, Duration and Mode)")
     # The datablock's path first: Blender remaps it when the .blend is saved elsewhere.
-    path = bpy.path.abspath(obj.data.filepath) if obj.data.filepath else str(obj.get("volray_vdb"))
-    path = str(Path(path).resolve())
-    grid = str(obj.get("volray_grid") or active_grid_name(obj.data))
-    index = int(obj.get("volray_grid_index", -1))
-    key = (path, grid, index)
-    if key not in _VOXELS:
-        from ..core.vdb_io import read_vdb
+    path = path or (bpy.path.abspath(data.filepath) if data.filepath else str(original.get("volray_vdb")))
+    path = str(Path(bpy.path.abspath(path)).resolve())
+    grid = str(original.get("volray_grid") or active_grid_name(data))
+    index = int(original.get("volray_grid_index", -1))
+    if data.is_sequence:
+        index = -1  # the files of a sequence are told apart by name: Volray's grid index is its first file's
+    return path, grid, index
 
-        if not Path(path).exists():
-            raise VolrayError(f"the volume file {path} is missing: re-import the volume")
-        volume = read_vdb(path, grid=grid, index=index if index >= 0 else None)
-        volume.name = obj.name
-        _VOXELS[key] = volume
-    return _VOXELS[key]
+
+def voxels_of(obj, depsgraph=None) -> Volume | SparseVolume:
+    """The voxels of a volume object for the current frame, read once and kept within the memory budget."""
+    VOXELS.budget = _budget()
+    volume = VOXELS.load(*volume_file(obj, depsgraph))
+    volume.name = getattr(obj, "original", obj).name
+    return volume
 
 
 def forget_voxels() -> None:
     """Drop the in-memory voxels (on unregister)."""
-    _VOXELS.clear()
+    VOXELS.clear()

@@ -59,7 +59,8 @@ def render_settings(props, size: tuple[int, int] | None = None):
     width, height = size or (props.width, props.height)
     # FloatProperty stores float32: round so 0.98 is reported as 0.98, not 0.9800000190734863.
     return RenderSettings(width=width, height=height, step=round(props.step, 6),
-                          ert_threshold=round(props.ert_threshold, 6), brick=props.brick)
+                          ert_threshold=round(props.ert_threshold, 6), brick=props.brick,
+                          layout=props.layout_choice.lower())
 
 
 def device_spec(context, props) -> str | None:

@@ -137,6 +137,13 @@ def _table_key(table: np.ndarray) -> str:
     return hashlib.blake2b(table.tobytes(), digest_size=16).hexdigest()
 
 
+def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """The overlap of two pixel rectangles ``(x0, y0, w, h)``; ``(0, 0, 0, 0)`` when they miss."""
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
+    return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else (0, 0, 0, 0)
+
+
 def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None) -> np.ndarray:
     """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``)."""
     x0, y0, rw, rh = rect
@@ -353,13 +360,18 @@ class Renderer:
 
     # ---------------------------------------------------------------- render
     def render(self, volume, tf: TransferFunction, camera: Camera, settings: RenderSettings,
-               variant: str = "BVR") -> RenderResult:
+               variant: str = "BVR", window: tuple[int, int, int, int] | None = None) -> RenderResult:
         """Render one image with one variant.
 
         Parameters
         ----------
         volume : Volume or SparseVolume
             What to render; its device layout follows ``settings.layout`` (see :class:`RenderSettings`).
+        camera : Camera or ViewCamera
+            The view, in the volume's frame.
+        window : tuple of int, optional
+            ``(x0, y0, w, h)`` (row 0 at the top): only these pixels are rendered (a render border);
+            the rest of the image is transparent.
 
         Returns
         -------
@@ -397,6 +409,8 @@ class Renderer:
                                                             storage["type"] == "float")
         x0, y0, rw, rh = (box_footprint(basis, volume.box_min, volume.box_max) if self.footprint
                           else (0, 0, settings.width, settings.height))
+        if window is not None:
+            x0, y0, rw, rh = intersect((x0, y0, rw, rh), window)
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
 
         params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims)

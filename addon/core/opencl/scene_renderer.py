@@ -20,7 +20,7 @@ from ..scene import SceneItem
 from ..settings import RenderSettings
 from ..sparse import from_dense
 from ..transfer import LUT_SIZE
-from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, make_params
+from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, intersect, make_params
 
 #: Volumes one scene kernel marches together (private arrays of this size in the kernel).
 MAX_VOLUMES = 8
@@ -78,8 +78,11 @@ def _pack(renderer, items: list[SceneItem], tables: list[np.ndarray]) -> dict:
     return packed
 
 
-def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSettings) -> RenderResult:
+def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSettings,
+                 window: tuple[int, int, int, int] | None = None) -> RenderResult:
     """Render ``items`` jointly through ``camera`` (world frame) with ``renderer``'s device.
+
+    ``window``: ``(x0, y0, w, h)``, row 0 at the top: only these pixels are rendered.
 
     Returns
     -------
@@ -104,6 +107,8 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
         rect = (x0, y0, x1 - x0, y1 - y0)
     else:
         rect = (0, 0, 0, 0)
+    if window is not None:
+        rect = intersect(rect, window)
     params = np.zeros(len(items), dtype=PARAMS_DTYPE)
     for v, (item, basis, volume) in enumerate(zip(items, bases, packed["bricks"])):
         dt = settings.step * volume.min_spacing
