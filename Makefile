@@ -6,6 +6,8 @@
 #   make test-all   make test, then the same suite on .venv313 (what CI runs, via .ci/run)
 #   make extension  download the bundled wheels and build dist/volray-<version>-<platform>.zip
 #   make test-heavy the tests marked heavy (docs/robustness.md)
+#   make test-blender  the zip installed in a real Blender binary (Debian's 4.3.2 in a chroot, tools/real_blender.sh):
+#                   the engine from the command line, the Rendered viewport under Xvfb; pictures in out/test-blender
 #   make lint | demo | clean | distclean
 #
 # Each environment is (re)made only when its requirements files change (a stamp file inside it).
@@ -17,13 +19,13 @@ VENV := .venv
 VENV313 := .venv313
 PY := $(VENV)/bin/python
 PY313 := $(VENV313)/bin/python
-PYTEST_MARKERS ?= not perf and not heavy
+PYTEST_MARKERS ?= not perf and not heavy and not real_blender
 PYTEST_ARGS ?=
 PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
 
 REQS_COMMON := requirements-extension.txt requirements-dev.txt
 
-.PHONY: setup setup-313 test test-313 test-all test-heavy lint demo extension clean distclean
+.PHONY: setup setup-313 test test-313 test-all test-heavy test-blender lint demo extension clean distclean
 
 setup: $(VENV)/.volray-setup
 setup-313: $(VENV313)/.volray-setup
@@ -58,6 +60,9 @@ test-all: test test-313
 # The slow or memory-hungry cases (4096^2 image, 200-render soak...): docs/robustness.md lists them.
 test-heavy: setup
 	$(PY) -m pytest -m heavy $(PYTEST_ARGS)
+
+test-blender: extension
+	$(PY) -m pytest -m real_blender tests/real_blender $(PYTEST_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -94,3 +94,19 @@ def test_onset_of_a_preset_and_the_decision_is_reported_once_per_volume():
     assert preset_onset(preset("industrial-ct"), volume) == 0.2
     assert preset_onset(preset("smoke"), volume) == 0.0
     assert fit_onset(preset("industrial-ct"), volume) is fit_onset(preset("industrial-ct"), volume)
+
+
+def test_a_scan_read_back_from_its_converted_vdb_keeps_its_first_look(tmp_path):
+    from addon.core.vdb_io import has_openvdb, read_vdb, write_vdb
+
+    if not has_openvdb():
+        import pytest
+
+        pytest.skip("no OpenVDB Python module")
+    scan = cube_in_noise(70, 12)
+    write_vdb(scan, tmp_path / "scan.vdb", {"volray_source": "scan.npy"})  # as an import writes it
+    again = read_vdb(tmp_path / "scan.vdb")  # a later session reads the cache back: a fog grid
+    assert again.info["volray_source"] == "scan.npy"
+    first, later = preset_for(scan), preset_for(again)
+    assert later.name == first.name and later.points == first.points
+    assert first.name.startswith("industrial-ct (onset")

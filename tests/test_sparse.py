@@ -87,8 +87,17 @@ def nan_voxels() -> tuple[np.ndarray, list]:
     return data, []
 
 
+def far_apart() -> tuple[np.ndarray, list]:
+    """Two blobs 250 voxels apart: uniform cells between them (no block), jumped whole."""
+    n = 260
+    data = np.zeros((24, 24, n), np.float32)
+    data[4:14, 6:16, 3:15] = np.linspace(0.2, 1.0, 12, dtype=np.float32)
+    data[8:20, 4:18, n - 14:n - 2] = 0.7
+    return data, []
+
+
 GRIDS = {"puffs": puffs, "thin_shell": thin_shell, "face_leaves": face_leaves, "constant_tile": constant_tile,
-         "nan_voxels": nan_voxels}
+         "nan_voxels": nan_voxels, "far_apart": far_apart}
 #: Index position of the array's first voxel: not a multiple of 8 (or 128) on any axis, one negative.
 OFFSET = (-37, 5, 131)
 
@@ -135,6 +144,72 @@ def test_bricks_hold_the_dense_voxels(pair):
     assert bricks.value_range == dense.value_range and bricks.nonfinite_count == dense.nonfinite_count
     assert bricks.origin == dense.origin and bricks.shape_xyz == dense.shape_xyz
     assert bricks.stored_bricks < bricks.box_bricks, "some bricks are constant and not stored"
+
+
+def clamped_slot(dense: np.ndarray, volume, bx: int, by: int, bz: int) -> np.ndarray:
+    """What the 9^3 slot of brick (bx, by, bz) must hold: the dense box, clamped, [x, y, z]."""
+    nz, ny, nx = dense.shape
+    ix, iy, iz = (np.clip(b * 8 - lead + np.arange(9), 0, n - 1)
+                  for b, lead, n in zip((bx, by, bz), volume.lead, (nx, ny, nz)))
+    return dense[np.ix_(iz, iy, ix)].transpose(2, 1, 0)
+
+
+@needs_openvdb
+def test_every_slot_holds_its_brick_and_apron_as_the_dense_box_clamps_them(pair):
+    """The apron (what the candidate rule must get right) as well as each brick's own voxels."""
+    name, bricks, dense = pair
+    slots = bricks.brick_slots()
+    atlas = bricks.slot_bricks()
+    bz_n, by_n, bx_n = slots.shape
+    first = [b // 8 for b in bricks.lead]  # bricks below the box's first voxel are never read
+    for bz in range(first[2], bz_n):
+        for by in range(first[1], by_n):
+            for bx in range(first[0], bx_n):
+                expected = clamped_slot(dense.data, bricks, bx, by, bz)
+                np.testing.assert_array_equal(atlas[slots[bz, by, bx]], expected, err_msg=f"{name} {bx, by, bz}")
+
+
+def test_integer_storage_with_a_narrow_window_far_from_zero_skips_nothing_visible(renderer):
+    """Raw values near 60000 with a window of 10: float32 loses several table entries there."""
+    data = np.full((32, 32, 32), 60003, np.uint16)
+    data[0, 0, 0], data[0, 0, 1] = 60000, 60010
+    dense = Volume(data, name="narrow")
+    tf = TF.__class__(points=((0.0, 1, 1, 1, 0.0), (0.3005, 1, 1, 1, 0.0), (0.302, 1, 1, 1, 0.5),
+                              (1.0, 1, 1, 1, 0.5)), name="edge")
+    camera = Camera.orbit_volume(dense, 30.0, 20.0)
+    for volume in (dense, sparse.from_dense(dense)):
+        images = {v: renderer.render(volume, tf, camera, SETTINGS, v) for v in ("BVR", "ESS", "FAST")}
+        assert images["BVR"].storage["type"] == "ushort" and images["BVR"].image[..., 3].max() > 0.5
+        for variant in ("ESS", "FAST"):
+            assert np.abs(images[variant].image - images["BVR"].image).max() <= PARITY, (volume.layout, variant)
+
+
+@needs_openvdb
+def test_an_integer_grid_renders_the_same_on_both_layouts(renderer, tmp_path):
+    vdb = vdb_io.openvdb_module()
+    grid = vdb.Int32Grid()
+    labels = np.zeros((20, 18, 30), np.int32)
+    labels[3:12, 4:15, 5:25] = 3
+    labels[8:16, 2:9, 12:28] = 7
+    grid.copyFromArray(np.ascontiguousarray(labels.transpose(2, 1, 0)), ijk=(-11, 3, 70), tolerance=0)
+    grid.name = "labels"
+    vdb.write(str(tmp_path / "labels.vdb"), grid)
+    bricks = vdb_io.read_vdb(tmp_path / "labels.vdb")
+    dense = vdb_io.read_vdb(tmp_path / "labels.vdb", layout="dense")
+    assert bricks.dtype == np.int32
+    camera = Camera.orbit_volume(dense)
+    for variant in VARIANTS:
+        a = renderer.render(bricks, TF, camera, SETTINGS, variant)
+        b = renderer.render(dense, TF, camera, SETTINGS, variant)
+        assert a.storage["type"] == b.storage["type"] == "uchar"
+        assert np.abs(a.image - b.image).max() <= PARITY, variant
+    assert evic(bricks).region_changes == evic(dense).region_changes > 0
+
+
+def test_sample_order_evic_takes_the_slices_of_a_sparse_box():
+    bricks = sparse.from_dense(Volume(np.zeros((7, 5, 9), np.float32) + 0.5))
+    result = evic(bricks, order="samples", samples=np.array([[0.1, 0.9, 0.2]]))
+    assert result.slices == 7 and result.region_changes == 1
 
 
 @needs_openvdb
@@ -187,7 +262,7 @@ def test_every_variant_renders_the_same_image_on_both_layouts(renderer, pair, ca
         a = renderer.render(bricks, TF, camera, SETTINGS, variant)
         b = renderer.render(dense, TF, camera, SETTINGS, variant)
         assert a.layout == "sparse" and b.layout == "dense"
-        assert np.abs(a.image - b.image).max() <= PARITY, (name, variant)
+        assert np.abs(a.image - b.image).max() <= PARITY, (name, variant)  # measured: 0, the same floats
         assert a.counters["samples_shaded"] <= a.counters["samples_taken"]
 
 
@@ -215,7 +290,7 @@ def test_the_counters_show_the_sparse_skipping(renderer, pair):
     assert counts["ESS"]["samples_taken"] < counts["BVR"]["samples_taken"]
     assert counts["TVS"]["samples_shaded"] < counts["TVS"]["samples_taken"]
     assert counts["FAST"]["samples_taken"] <= counts["ESS"]["samples_taken"]
-    assert counts["FAST"]["bricks_stored"] == bricks.stored_bricks
+    assert counts["FAST"]["bricks_stored"] == bricks.stored_bricks < counts["FAST"]["bricks_total"]
 
 
 def test_empty_space_is_jumped_a_cell_at_a_time(renderer):

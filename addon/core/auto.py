@@ -136,7 +136,8 @@ def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tupl
     return (inside | behind).transpose(2, 1, 0)
 
 
-def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool = False) -> AutoChoice:
+def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool = False,
+           value_error: float | None = None) -> AutoChoice:
     """Pick the variant and brick size for one render.
 
     Parameters
@@ -149,15 +150,15 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
         The render's rays.
     ranges_for : callable
         ``ranges_for(brick)`` gives the brick min/max table (cached by the renderer).
-    exact : bool
-        The device holds float32 values (see :func:`~.bricks.visible_bricks`).
+    exact, value_error
+        How the device holds the values (see :func:`~.bricks.visible_bricks`).
     """
     if volume.layout == "sparse":
-        return _choose_sparse(volume, table, ranges_for(8), exact)
+        return _choose_sparse(volume, table, ranges_for(8), exact, value_error)
     measured: dict = {}
     for brick in BRICK_CHOICES:
         ranges = ranges_for(brick)
-        visible = visible_bricks(ranges, table, exact).astype(bool)
+        visible = visible_bricks(ranges, table, exact, value_error).astype(bool)
         in_view = bricks_in_view(basis, volume, brick, visible.shape)
         seen = int(in_view.sum())
         measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
@@ -187,9 +188,9 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
     return AutoChoice(variant=variant, brick=brick, measured=measured, reasons=reasons)
 
 
-def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool) -> AutoChoice:
+def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, value_error) -> AutoChoice:
     """AUTO on the sparse layout: bricks are 8^3; FAST unless nothing can be skipped."""
-    visible = visible_bricks(ranges, table, exact).astype(bool)
+    visible = visible_bricks(ranges, table, exact, value_error).astype(bool)
     voxels = volume.slot_voxels()
     fraction = float(voxels[visible].sum() / max(1, voxels.sum()))
     stored = volume.stored_bricks
@@ -232,7 +233,8 @@ def _value_statistics_sparse(volume, table: np.ndarray, voxels: np.ndarray) -> t
     counts = np.zeros(size, dtype=np.float64)
     if stored:
         step = max(1, round(stored * 512 / 4e6))
-        part = _bins(volume.atlas[::step, :8, :8, :8], volume.value_range, size)
+        inside = volume.interior_mask()[::step]  # a brick on the box's faces holds copies beyond it
+        part = _bins(volume.atlas[::step, :8, :8, :8][inside], volume.value_range, size)
         counts += part * (voxels[:stored].sum() / max(1, part.sum()))
     if len(volume.constants):
         unit = np.clip((volume.constants.astype(np.float64) - volume.value_range[0])

@@ -49,6 +49,21 @@ def _normalized_range(lo: np.ndarray, hi: np.ndarray, value_range) -> np.ndarray
     return ranges.astype(np.float32)
 
 
+def device_value_error(storage_type: str, scale: float, offset: float, raw_max: float) -> float:
+    """A bound of the kernels' float32 error on a sample's normalised (0..1) value.
+
+    Float storage interpolates values in 0..1: a few ulps of 1.  Integer storage interpolates the
+    raw integers (up to ``raw_max`` in size) and maps them with ``raw * scale + offset``: the
+    rounding is relative to those magnitudes, which can dwarf the 0..1 result when the value range
+    is narrow and far from zero (a window of 10 at 60000 loses about six table entries).
+    Eight float32 half-ulps of the largest magnitude bound the few operations involved.
+    """
+    eps = 8.0 * 2.0**-24
+    if storage_type == "float":
+        return eps
+    return eps * (abs(scale) * abs(raw_max) + abs(offset) + 1.0)
+
+
 def slot_ranges(volume) -> np.ndarray:
     """Normalised value range of every slot of a sparse volume (stored bricks, then constants).
 
@@ -99,17 +114,21 @@ def brick_ranges(volume: Volume, brick: int) -> np.ndarray:
     return _normalized_range(lo, hi, volume.value_range)
 
 
-def visible_bricks(ranges: np.ndarray, table: np.ndarray, exact: bool = False) -> np.ndarray:
+def visible_bricks(ranges: np.ndarray, table: np.ndarray, exact: bool = False,
+                   value_error: float | None = None) -> np.ndarray:
     """Which bricks any sample inside could be visible in, under a step table.
 
     A brick is visible when a table entry that a value in its range can
     interpolate from has optical depth above zero.  The kernel's float32
-    interpolation may land an ulp outside the exact range, which matters only
-    next to an entry edge, so the range is widened by a hundredth of an entry
-    and the entry above its top is always included.
+    arithmetic may land a sample outside the exact range, which matters only
+    next to an entry edge, so the range is widened by that error (plus a
+    hundredth of an entry) and the entry above its top is always included.
 
     Parameters
     ----------
+    value_error : float, optional
+        Bound of the device's error on a sample's normalised value (see
+        :func:`device_value_error`); default one whole table entry.
     exact : bool
         The device holds normalised float32 values, so a brick whose range is a single value
         is sampled as exactly that value (every lerp of equal corners is exact): it reads the
@@ -130,8 +149,9 @@ def visible_bricks(ranges: np.ndarray, table: np.ndarray, exact: bool = False) -
     empty = np.isnan(lo)
     flo = np.nan_to_num(lo).astype(np.float64) * (size - 1)
     fhi = np.nan_to_num(hi).astype(np.float64) * (size - 1)
-    i0 = np.floor(flo - 1e-2).astype(np.int64).clip(0, size - 1)
-    i1 = (np.floor(fhi + 1e-2).astype(np.int64) + 1).clip(0, size - 1)
+    margin = 1.0 if value_error is None else 1e-2 + float(value_error) * (size - 1)  # in table entries
+    i0 = np.floor(flo - margin).astype(np.int64).clip(0, size - 1)
+    i1 = (np.floor(fhi + margin).astype(np.int64) + 1).clip(0, size - 1)
     if exact:
         # classify(): f = s * (LUT_SIZE - 1) in float32, i = (int) f, entries i and i + 1 (weight f - i).
         point = (lo == hi) & ~empty

@@ -311,7 +311,7 @@ def _evic_samples(volume: Volume | None, samples, intensities: str, absolute: bo
     if slices is None:
         if volume is None:
             raise SettingsError("EVIC in sample order needs the volume or an explicit slices count")
-        slices = volume.data.shape[0]
+        slices = volume.shape_xyz[2]
     if intensities != "normalized":
         if volume is None:
             raise SettingsError(f"EVIC intensities={intensities!r} on samples needs the volume's value range")

@@ -64,7 +64,8 @@ def histogram(volume, bins: int = BINS) -> np.ndarray:
     voxels = volume.slot_voxels()
     if stored:
         step = max(1, round(stored * 512 / 4e6))
-        part = counts(volume.atlas[::step, :8, :8, :8].reshape(-1))
+        inside = volume.interior_mask()[::step]  # a brick on the box's faces holds copies beyond it
+        part = counts(volume.atlas[::step, :8, :8, :8][inside])
         total += part * (voxels[:stored].sum() / max(1.0, part.sum()))
     if len(volume.constants):
         total += counts(volume.constants, voxels[stored:])

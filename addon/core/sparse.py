@@ -43,7 +43,7 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
 from .errors import VolumeError
-from .volume import BoxGeometry, Volume, check_geometry, check_value_range, normalize_values
+from .volume import BoxGeometry, Volume, check_geometry, check_value_range, new_token, normalize_values
 
 #: Brick edge in voxels (an OpenVDB leaf).
 BRICK = 8
@@ -55,9 +55,8 @@ CELL_BRICKS = 16
 CELL = BRICK * CELL_BRICKS
 #: Values per stored brick.
 STORED_VOXELS = STORED**3
-#: Largest box edge the index covers: OpenVDB's own coordinate range is 32-bit, and the kernels
-#: compute grid coordinates in 32-bit ints.
-MAX_EDGE = 1 << 30
+#: Largest box edge: the kernels hold index coordinates in float32, exact for integers up to 2^24.
+MAX_EDGE = 1 << 24
 #: Largest box a sparse volume may be densified into for the dense layout or a test.
 DENSIFY_LIMIT = 1 << 28
 
@@ -156,6 +155,7 @@ class SparseVolume(BoxGeometry):
             self.value_range = check_value_range(self.name, self.value_range)
         if self.nonfinite_count is None:
             self.nonfinite_count = self._count_nonfinite()
+        self._token = new_token()
 
     # ---------------------------------------------------------------- geometry
     @property
@@ -202,9 +202,8 @@ class SparseVolume(BoxGeometry):
 
     def content_key(self) -> tuple:
         """Identity of the content for device caches (volumes are treated as immutable)."""
-        atlas = self.atlas
-        return ("sparse", id(atlas), atlas.__array_interface__["data"][0], atlas.shape, str(atlas.dtype),
-                id(self.blocks), self.shape, self.lead, tuple(self.value_range), self.spacing, self.origin)
+        return ("sparse", self._token, self.atlas.shape, str(self.atlas.dtype), self.shape, self.lead,
+                tuple(self.value_range), self.spacing, self.origin)
 
     # ---------------------------------------------------------------- slots
     def slot_bricks(self) -> np.ndarray:

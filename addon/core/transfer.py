@@ -229,7 +229,8 @@ def preset_for(volume) -> TransferFunction:
 
     Hounsfield data shows as a minimum near or below -1000 (air); other
     volumes get the industrial-CT ramp on the normalised axis, fog volumes
-    (float data starting at 0 with mostly empty space) the smoke preset.  The
+    (float data starting at 0 with mostly empty space) the smoke preset, except
+    a scan that Volray itself converted to a ``.vdb`` (it keeps its scan ramp).  The
     opacity onset then comes from the volume's histogram, so a background that is
     not the minimum does not show as fog (:func:`~.first_look.fit_onset`; its
     decision is in ``meta["first_look"]``).
@@ -239,7 +240,8 @@ def preset_for(volume) -> TransferFunction:
     lo, hi = volume.value_range
     if lo <= -500 and hi >= 300:
         base = preset("ct-soft-tissue")
-    elif volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb":
+    elif (volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb") \
+            and not volume.info.get("volray_source"):  # a scan Volray converted is read back as a fog grid
         base = preset("smoke")
     else:
         base = preset("industrial-ct")

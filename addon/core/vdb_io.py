@@ -239,6 +239,7 @@ def read_vdb(
         "active_bbox": [list(lo), list(hi)],
         "active_voxels": int(found.activeVoxelCount()),
         "background": _plain(found.background),
+        **_converted_from(found),
         "original_dtype": str(dense.dtype),
         "original_range": value_range(data),
     }
@@ -322,6 +323,7 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
         "active_bbox": [list(lo), list(hi)],
         "active_voxels": active,
         "background": _plain(found.background),
+        **_converted_from(found),
         "original_dtype": SCALAR_TYPES[entry["type"]].__name__,
         "original_range": original_range,
         "shape_zyx": list(dims[::-1]),
@@ -336,6 +338,21 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
     if notes:
         info["note"] = "; ".join(notes)
     return volume
+
+
+def _converted_from(found) -> dict:
+    """``volray_source`` (and its dtype) when Volray wrote this file from another format, else nothing.
+
+    A converted scan is a fog grid too; knowing what it was keeps its first look (a CT ramp, not
+    smoke) the same in a later session that reads it back from the cache.
+    """
+    try:
+        meta = dict(found.metadata)
+    except Exception:  # noqa: BLE001 - metadata is optional here
+        return {}
+    if "volray_source" not in meta:
+        return {}
+    return {"volray_source": str(meta["volray_source"]), "volray_source_dtype": str(meta.get("volray_source_dtype"))}
 
 
 def _nonfinite_kinds(volume: SparseVolume) -> tuple[int, int]:

@@ -23,11 +23,21 @@ Conventions used everywhere in Volray (kernels, reference renderer, readers):
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import VolumeError
+
+#: One number per volume ever made: device caches key on it, because ``id()`` and data addresses are
+#: reused once a volume is freed (the frames of a sequence come and go).
+_TOKENS = itertools.count()
+
+
+def new_token() -> int:
+    """A number no other volume of this process has."""
+    return next(_TOKENS)
 
 
 class BoxGeometry:
@@ -155,6 +165,7 @@ class Volume(BoxGeometry):
             self.value_range = _finite_range(data, finite)
         else:
             self.value_range = check_value_range(self.name, self.value_range)
+        self._token = new_token()
 
     #: Every voxel is in memory (see :class:`~sparse.SparseVolume` for the other layout).
     layout = "dense"
@@ -173,8 +184,8 @@ class Volume(BoxGeometry):
     def content_key(self) -> tuple:
         """Identity of the content for device caches (volumes are treated as immutable)."""
         data = self.data
-        return ("dense", id(data), data.__array_interface__["data"][0], data.shape, str(data.dtype),
-                tuple(self.value_range), self.spacing, self.origin)
+        return ("dense", self._token, data.shape, str(data.dtype), tuple(self.value_range), self.spacing,
+                self.origin)
 
     # ------------------------------------------------------------------ values
     def normalized(self) -> np.ndarray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import auto
-from ..bricks import brick_ranges, slot_ranges, visible_bricks
+from ..bricks import brick_ranges, device_value_error, slot_ranges, visible_bricks
 from ..camera import Camera, box_footprint
 from ..errors import DeviceError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
@@ -286,6 +286,9 @@ class Renderer:
         else:
             array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
         index = volume.device_index() if volume.layout == "sparse" else np.zeros(1, np.int32)
+        if index.size >= 2**31:
+            raise DeviceError(f"volume '{volume.name}' needs {index.size} index entries; the kernels address at "
+                              "most 2^31 - 1: crop it to the region of interest")
         limit = self.max_alloc_bytes
         for label, nbytes in (("its values", array.nbytes), ("its brick index", index.nbytes)):
             if nbytes > limit:
@@ -301,8 +304,10 @@ class Renderer:
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
                               "another device") from None
+        raw_max = 1.0 if cl_type == "float" else float(max(abs(float(raw.min())), abs(float(raw.max()))))
         storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(raw.dtype),
-                   "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes)}
+                   "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes),
+                   "value_error": device_value_error(cl_type, scale, offset, raw_max)}
         del array
         self._volume = (key, buf, index_buf, storage, scale, offset)
         self._ranges.clear()
@@ -332,14 +337,14 @@ class Renderer:
             self.range_builds += 1
         return ranges
 
-    def _brick_buffer(self, volume, brick: int, table: np.ndarray, table_key: str, exact: bool):
+    def _brick_buffer(self, volume, brick: int, table: np.ndarray, table_key: str, storage: dict):
         ranges = self.brick_ranges(volume, brick)
         vkey = (_content_key(volume), brick, table_key)
         entry = self._visible.get(vkey)
         if entry is None:
             if len(self._visible) > 32:  # a ramp being edited makes a new table per change: keep the cache small
                 self._visible.clear()
-            visible = visible_bricks(ranges, table, exact)
+            visible = visible_bricks(ranges, table, storage["type"] == "float", storage["value_error"])
             self.visibility_builds += 1
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
                                  hostbuf=np.ascontiguousarray(visible))
@@ -394,7 +399,7 @@ class Renderer:
         if variant == AUTO:
             storage = self._volume_buffer(volume)[2]  # AUTO's brick tables belong to the uploaded volume
             choice = auto.choose(volume, table, basis, lambda brick: self.brick_ranges(volume, brick),
-                                 exact=storage["type"] == "float")
+                                 exact=storage["type"] == "float", value_error=storage["value_error"])
             if layout_choice is not None:
                 choice.absorb_layout(layout_choice)
             settings = settings.with_(brick=choice.brick)
@@ -405,8 +410,7 @@ class Renderer:
                                 f"the limit of {settings.max_steps}: use a larger step")
         vol_buf, index_buf, storage, scale, offset = self._volume_buffer(volume)
         lut_buf, table_key = self._table_buffer(table)
-        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key,
-                                                            storage["type"] == "float")
+        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
         x0, y0, rw, rh = (box_footprint(basis, volume.box_min, volume.box_max) if self.footprint
                           else (0, 0, settings.width, settings.height))
         if window is not None:

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from ..bricks import slot_ranges, visible_bricks
+from ..bricks import device_value_error, slot_ranges, visible_bricks
 from ..camera import box_footprint
 from ..errors import DeviceError, SettingsError
 from ..scene import SceneItem
@@ -47,7 +47,8 @@ def _pack(renderer, items: list[SceneItem], tables: list[np.ndarray]) -> dict:
         blocks = volume.blocks.reshape(-1).astype(np.int64) + slot_base
         sections.append(np.concatenate([top, blocks]))
         offsets.append(index_base)
-        visible.append(visible_bricks(slot_ranges(volume), table, exact=True))
+        visible.append(visible_bricks(slot_ranges(volume), table, exact=True,
+                                      value_error=device_value_error("float", 1.0, 0.0, 1.0)))
         slot_base += len(slots[-1])
         index_base += len(sections[-1])
     if slot_base > MAX_SLOTS or index_base >= 2**31:
