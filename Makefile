@@ -25,7 +25,7 @@ PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
 
 REQS_COMMON := requirements-extension.txt requirements-dev.txt
 
-.PHONY: setup setup-313 test test-313 test-all test-heavy test-blender lint demo extension clean distclean
+.PHONY: setup setup-313 test test-313 test-all test-heavy test-blender screenshots lint demo extension clean distclean
 
 setup: $(VENV)/.volray-setup
 setup-313: $(VENV313)/.volray-setup
@@ -63,6 +63,10 @@ test-heavy: setup
 
 test-blender: extension
 	$(PY) -m pytest -m real_blender tests/real_blender $(PYTEST_ARGS)
+
+# The docs' pictures of the real GUI, from the screenshots make test-blender grabbed.
+screenshots:
+	$(PY) tools/screenshots.py
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -11,6 +11,7 @@ PARTS (comma-separated; default every part this environment can run):
     limit    trilinear samples/s of kernels/sample_only.cl; each variant as a fraction of it
     leaveout footprint, compact storage, buffer reuse, transfer-function change
     sparse   brick atlas against dense box: a 20-million-voxel smoke grid in 1024^3, a 4096^3 box
+    engine   the render engine: F12 at 1920x1080, the viewport's coarse and refined frames at 800x600 (bpy)
     import   256^3 import through volray.import_volume (bpy)
     cycles   Cycles CPU, 16 samples, same volume, size and camera (bpy)
     vtk      vtkFixedPointVolumeRayCastMapper (only in .venv-bench, which has VTK)
@@ -40,7 +41,8 @@ if str(ROOT) not in sys.path:
 from addon.core.bench import config as cfg
 from addon.core.bench.machine import machine
 
-ALL = ("table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "import", "cycles", "vtk", "report")
+ALL = ("table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "engine", "import", "cycles", "vtk",
+       "report")
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -60,7 +62,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     else:
         have_vtk = importlib.util.find_spec("vtk") is not None
         have_bpy = importlib.util.find_spec("bpy") is not None
-        args.parts = [p for p in ALL if (p != "vtk" or have_vtk) and (p not in ("import", "cycles", "sparse") or have_bpy)]
+        args.parts = [p for p in ALL if (p != "vtk" or have_vtk) and (p not in ("import", "cycles", "sparse", "engine") or have_bpy)]
     skip = {p.strip() for p in args.skip.split(",") if p.strip()}
     args.parts = [p for p in args.parts if p not in skip]
     return args

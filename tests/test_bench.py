@@ -34,7 +34,7 @@ def _run(out: Path, *parts: str) -> subprocess.CompletedProcess:
 def quick_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bench")
     (out / "README.md").write_text("# Results\n\nHand-written method.\n", encoding="utf-8")
-    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "report"]
+    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "engine", "report"]
     done = _run(out, *parts)
     assert done.returncode == 0, done.stdout + done.stderr
     return out
@@ -64,6 +64,14 @@ def test_sparse_part_sets_both_layouts_side_by_side(quick_run: Path):
     goals = json.loads((quick_run / "targets.json").read_text())
     names = [g["target"] for g in goals]
     assert "sparse: peak memory under 1.5 GB" in names and any("box grid renders" in n for n in names)
+
+
+def test_engine_part_times_f12_and_both_viewport_frames(quick_run: Path):
+    d = json.loads((quick_run / "engine.json").read_text())
+    assert d["f12"]["first_s"] > 0 and d["f12"]["later_s"] > 0 and d["f12"]["size"] == [64, 36]
+    assert d["viewport"]["coarse_size"] == [10, 8] and d["viewport"]["refined_s"] > 0
+    goals = [g["target"] for g in json.loads((quick_run / "targets.json").read_text())]
+    assert any(g.startswith("engine: F12") for g in goals) and any("viewport refined" in g for g in goals)
 
 
 def test_table1_comes_from_benchmark(quick_run: Path):

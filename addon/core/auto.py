@@ -164,7 +164,8 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
         measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
         measured[f"bricks_in_view_{brick}"] = seen
         measured[f"bricks_total_{brick}"] = int(visible.size)
-    transparent, opacity = _value_statistics(volume, table)
+    transparent, opacity = _memo(("dense", volume.content_key(), _table_key(table)),
+                                 lambda: _value_statistics(volume, table))
     measured["transparent_fraction"] = transparent
     measured["mean_opacity"] = opacity
     reasons = []
@@ -191,10 +192,11 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
 def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, value_error) -> AutoChoice:
     """AUTO on the sparse layout: bricks are 8^3; FAST unless nothing can be skipped."""
     visible = visible_bricks(ranges, table, exact, value_error).astype(bool)
-    voxels = volume.slot_voxels()
+    voxels = _memo(("voxels", volume.content_key()), volume.slot_voxels)
     fraction = float(voxels[visible].sum() / max(1, voxels.sum()))
     stored = volume.stored_bricks
-    transparent, opacity = _value_statistics_sparse(volume, table, voxels)
+    transparent, opacity = _memo(("sparse", volume.content_key(), _table_key(table)),
+                                 lambda: _value_statistics_sparse(volume, table, voxels))
     measured = {"visible_voxel_fraction": fraction, "stored_bricks": stored, "box_bricks": volume.box_bricks,
                 "stored_bricks_visible": int(visible[:stored].sum()), "transparent_fraction": transparent,
                 "mean_opacity": opacity}
@@ -212,6 +214,24 @@ def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, v
                        "nothing to skip, so no brick lookups or branches")
     reasons.append(f"early termination on: mean opacity per step {opacity:.3f} of the non-transparent voxels")
     return AutoChoice(variant=variant, brick=8, measured=measured, reasons=reasons, layout="sparse")
+
+
+#: What AUTO measured of a (volume, table): it does not depend on the view, so a viewport or an animation
+#: that only moves the camera measures once.
+_MEMO: dict[tuple, object] = {}
+
+
+def _memo(key: tuple, compute):
+    value = _MEMO.get(key)
+    if value is None:
+        if len(_MEMO) >= 64:
+            _MEMO.clear()
+        value = _MEMO[key] = compute()
+    return value
+
+
+def _table_key(table: np.ndarray) -> int:
+    return hash(np.ascontiguousarray(table).tobytes())
 
 
 def _value_statistics(volume: Volume, table: np.ndarray) -> tuple[float, float]:

@@ -53,6 +53,9 @@ def step1():
             bpy.ops.view3d.view_selected()
         scene = bpy.context.scene
         scene.render.engine = "VOLRAY"
+        for other in window.screen.areas:  # the Properties editor on the Render tab: Volray's panels
+            if other.type == "PROPERTIES":
+                other.spaces.active.context = "RENDER"
         space = area.spaces.active
         space.shading.type = "RENDERED"
         space.show_region_ui = True

@@ -57,6 +57,10 @@ class Plan:
     sparse_repeats: int = 5
     sparse_far_edge: int = 4096
     sparse_rounds: int = 7
+    # engine
+    engine_size: tuple[int, int] = (1920, 1080)
+    viewport_size: tuple[int, int] = (800, 600)
+    engine_repeats: int = 3
     reductions: list[str] = field(default_factory=list)
 
     def describe(self, part: str) -> dict:
@@ -92,5 +96,5 @@ def quick() -> Plan:
                 leaveout_variants=("FAST",), leaveout_repeats=1, import_n=16, import_repeats=1,
                 cycles_volumes=("engine_like",), cycles_size=16, cycles_samples=1, cycles_repeats=1,
                 vtk_repeats=1, sparse_edge=160, sparse_voxels=2e5, sparse_size=32, sparse_repeats=1,
-                sparse_far_edge=512, sparse_rounds=1,
+                sparse_far_edge=512, sparse_rounds=1, engine_size=(64, 36), viewport_size=(40, 30), engine_repeats=1,
                 reductions=["--quick: tiny sizes, one run each; the numbers mean nothing"])

@@ -211,6 +211,12 @@ def sparse(plan: Plan, out: Path, device) -> dict:
     return run(plan, out, device, _log)
 
 
+def engine(plan: Plan, out: Path, device) -> dict:
+    from .engine_part import run
+
+    return run(plan, out, device, _log)
+
+
 def vtk(plan: Plan, out: Path, device) -> dict:
     from .peers_vtk import render_vtk
 
