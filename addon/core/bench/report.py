@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 from .machine import device_text
-from .report_peers import leaveout_md, peers_md, targets, targets_md
 from .report_engine import engine_md, engine_targets
+from .report_peers import leaveout_md, peers_md, targets, targets_md
 from .report_sparse import sparse_md, sparse_targets
 from .report_tables import limit_md, scaling_md, sweep_md, table1_md
 from .shape_text import other_text, shape_text
