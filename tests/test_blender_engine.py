@@ -241,3 +241,31 @@ def test_render_properties_panels_show_for_volray_only(clean_scene, modules):
     assert "VOLRAY" in bpy.types.RENDER_PT_color_management.COMPAT_ENGINES
     clean_scene.render.engine = "CYCLES"
     assert not panel.poll(bpy.context)
+
+
+def test_a_parented_and_instanced_volume_renders_where_blender_puts_it(clean_scene, modules, tmp_path):
+    import bpy
+    from mathutils import Euler, Matrix
+
+    obj = import_volume(bpy, shell_file(tmp_path))
+    parent = bpy.data.objects.new("Rig", None)
+    clean_scene.collection.objects.link(parent)
+    obj.parent = parent
+    parent.matrix_world = Matrix.Translation((3.0, -2.0, 1.0)) @ Euler((0.2, 0.0, 0.7)).to_matrix().to_4x4()
+    bpy.context.view_layer.update()
+    add_camera(bpy, clean_scene, target=(3.0, -2.0, 13.0))
+    setup(clean_scene)
+    image = f12(bpy, clean_scene, tmp_path, "parented")
+    own = own_render(modules, obj, clean_scene, W, H)  # carried into the object's frame by its world matrix
+    assert own[..., 3].max() > 0.3 and np.abs(image - own).max() <= 1e-5
+    # a collection instance of the same volume: two of it in the image, marched jointly
+    collection = bpy.data.collections.new("Shells")
+    collection.objects.link(obj)
+    instance = bpy.data.objects.new("Shells instance", None)
+    instance.instance_type = "COLLECTION"
+    instance.instance_collection = collection
+    instance.location = (-30.0, 0.0, 0.0)
+    clean_scene.collection.objects.link(instance)
+    bpy.context.view_layer.update()
+    names = modules("blender.frame").scene_volumes(bpy.context.evaluated_depsgraph_get()).names
+    assert sorted(names) == ["shell", "shell (instance)"]

@@ -15,6 +15,16 @@ from .ops.import_volume import VOLRAY_FH_import_volume, menu_import
 CLASSES = (*preferences.CLASSES, *properties.CLASSES, *OPERATOR_CLASSES, VOLRAY_FH_import_volume,
            *panels.CLASSES, engine.VolrayRenderEngine)
 
+#: The handle of ``blender --command volray`` (Blender 4.2+), to unregister it.
+_cli = None
+
+
+def cli_command(argv: list[str]) -> int:
+    """``blender --command volray render|benchmark|evic ...`` (see ``addon/core/cli.py``)."""
+    from ..core.cli import main
+
+    return main(list(argv), prog="blender --command volray")
+
 
 def register() -> None:
     for cls in CLASSES:
@@ -22,12 +32,19 @@ def register() -> None:
     properties.register_properties()
     engine.register_engine()
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
+    global _cli
+    if hasattr(bpy.utils, "register_cli_command"):
+        _cli = bpy.utils.register_cli_command("volray", cli_command)
 
 
 def unregister() -> None:
     from ..core.opencl.pool import release_all
     from .volume_objects import forget_voxels
 
+    global _cli
+    if _cli is not None:
+        bpy.utils.unregister_cli_command(_cli)
+        _cli = None
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
     engine.unregister_engine()
     properties.unregister_properties()
