@@ -347,3 +347,20 @@ def test_a_large_sparse_vdb_is_previewed_rendered_benchmarked_and_measured_as_br
     assert digest(path) == before
     # ru_maxrss is in KiB on Linux: a dense box would have cost over 1 GiB here
     assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) * 1024 < 512 << 20
+
+
+def test_a_raw_file_imports_with_its_shape_and_without_it_says_what_to_set(cache, modules, tmp_path):
+    import bpy
+
+    data = (np.arange(6 * 5 * 4, dtype=np.uint16).reshape(6, 5, 4) * 50).astype(">u2")
+    path = tmp_path / "ramp.raw"
+    data.tofile(path)
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=r"headerless raw file: set Raw Shape \(z, y, x\) and Raw Type"):
+        bpy.ops.volray.import_volume(filepath=str(path))
+    assert scene_state(bpy) == before and listing(cache) == {}, "a refused raw import changes nothing"
+    obj = import_ok(bpy, path, raw_shape=(6, 5, 4), raw_dtype="uint16", raw_endian="big")
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    assert vol.shape_xyz[::-1] == (6, 5, 4)
+    np.testing.assert_array_equal(vol.to_dense().data if vol.layout == "sparse" else vol.data,
+                                  data.astype(np.float32))

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.blender
 NEEDS_VOLUME = ("evic", "render", "benchmark", "preview", "ramp_fit_window")
 #: Operators that change data (scene settings, results, images, objects, texts) and so go on the undo stack.
 CHANGES_DATA = ("import_volume", "evic", "render", "benchmark", "preview", "show_image", "export_table",
-                "ramp_from_preset", "ramp_fit_window")
+                "ramp_from_preset", "ramp_fit_window", "set_device")
 
 
 def extension_classes(module_name: str) -> list[type]:

@@ -74,6 +74,10 @@ class LayoutRecorder:
         object.__setattr__(self, name, value)
 
     def __getattr__(self, name):
+        import bpy
+
+        if name in bpy.types.UILayout.bl_rna.properties:  # read before any set: Blender's default
+            return bpy.types.UILayout.bl_rna.properties[name].default
         if name in self.SUBLAYOUTS:
             def sub(*args, **kwargs):
                 assert not args, f"pass {name}() arguments by keyword"
@@ -102,6 +106,14 @@ class LayoutRecorder:
         assert property in rna.properties and rna.properties[property].type == "ENUM"
         self.log.append(("operator_menu_enum", operator, property))
         return OperatorButton(operator, self.log)  # Blender returns the button's operator properties
+
+    def menu(self, menu, **kwargs):
+        import bpy
+
+        self._check_call("menu", kwargs)
+        assert isinstance(getattr(bpy.types, menu, None), type) and issubclass(getattr(bpy.types, menu),
+                                                                              bpy.types.Menu), f"no menu {menu}"
+        self.log.append(("menu", menu, kwargs.get("text")))
 
     def label(self, **kwargs):
         self._check_call("label", kwargs)
@@ -230,8 +242,16 @@ def test_panels_draw_with_a_volume_and_results(clean_scene, npy_volume):
     indices = [e[3] for e in log if e[0] == "operator_property"]
     variants = [clean_scene.volray_results.runs[i].variant for i in indices]
     assert variants == ["BVR", "TVS", "RBDV", "FAST"], "rows follow the thesis's variant order"
-    assert any(text.startswith(f"{obj.name}: ") and " x" in text for text in labels(log)), "TVS/RBDV ratio"
+    assert any(text.startswith("TVS / RBDV x") for text in labels(log)), "TVS/RBDV ratio"
     assert "volray.export_table" in operators(log)
+    texts = labels(log)
+    assert texts.index(obj.name) < texts.index(next(t for t in texts if t.startswith("EVIC "))), \
+        "the volume's box names it, then its EVIC"
+    assert all(len(text) <= 32 for text in texts), f"every line fits the sidebar's default width: {texts}"
+    # the variant buttons' tooltips carry what the narrow rows leave out
+    show = bpy.types.VOLRAY_OT_show_image
+    tip = show.description(bpy.context, SimpleNamespace(index=indices[0]))
+    assert "parallel" in tip and clean_scene.volray_results.parallel_device_full.split(" (")[0] in tip
 
     clean_scene.volray_results.complete = False
     assert any("Incomplete" in text for text in labels(draw("VOLRAY_PT_results")))
@@ -370,8 +390,9 @@ def test_render_properties_and_object_data_panels_draw(clean_scene, npy_volume):
     clean_scene.render.engine = "VOLRAY"
     log = draw("VOLRAY_PT_engine")
     assert "Renders volume objects only: meshes are not rendered" in labels(log)
-    for name in ("engine_variant", "layout_choice", "step", "ert_threshold", "device"):
+    for name in ("engine_variant", "layout_choice", "step", "ert_threshold"):
         assert ("prop", name) in log
+    assert any(e[0] == "menu" and e[1] == "VOLRAY_MT_devices" for e in log)
     clean_scene.render.film_transparent = False
     if clean_scene.world is None:
         clean_scene.world = bpy.data.worlds.new("World")
@@ -395,3 +416,37 @@ def test_render_properties_and_object_data_panels_draw(clean_scene, npy_volume):
     assert ("operator_property", "volray.ramp_fit_window", "target", "OBJECT") in log
     assert bpy.ops.volray.ramp_fit_window(target="OBJECT") == {"FINISHED"}
     assert obj.volray.ramp_space == "DATA" and obj.volray.ramp_window_max == 200.0
+
+
+def test_the_device_is_chosen_from_a_dropdown_with_automatic_first(clean_scene, blender):
+    import bpy
+
+    menus = importlib.import_module(f"{blender}.addon.blender.device_menu")
+    log = draw("VOLRAY_PT_render_settings")
+    assert ("menu", "VOLRAY_MT_devices", "Automatic") in log and ("prop", "device") not in log
+    layout = LayoutRecorder()
+    bpy.types.VOLRAY_MT_devices.draw(SimpleNamespace(layout=layout), bpy.context)
+    entries = [e for e in layout.log if e[0] == "operator_property" and e[2] == "spec"]
+    assert entries[0][3] == "" and len(entries) >= 2, "Automatic, then the detected devices"
+    spec = entries[1][3]
+    assert bpy.ops.volray.set_device(spec=spec) == {"FINISHED"} and clean_scene.volray.device == spec
+    label = menus.device_label(spec)
+    assert "(R)" not in label and "pthread" not in label, label
+    assert ("menu", "VOLRAY_MT_devices", label) in draw("VOLRAY_PT_engine")
+    tip = bpy.types.VOLRAY_OT_set_device.description(bpy.context, SimpleNamespace(spec=spec, refresh=False))
+    assert spec in tip and "compute units" in tip
+    assert bpy.ops.volray.set_device(spec="") == {"FINISHED"} and clean_scene.volray.device == ""
+    clean_scene.volray.device = "gpu"  # what a script may write stays readable
+    assert menus.device_label("gpu") == "gpu"
+    prefs = bpy.context.preferences.addons[blender].preferences
+    assert bpy.ops.volray.set_device(spec=spec, target="PREFERENCES") == {"FINISHED"} and prefs.device == spec
+    prefs.device = ""
+
+
+def test_evic_alone_gives_the_volume_its_box_in_the_table(clean_scene, npy_volume):
+    import bpy
+
+    obj = import_volume(bpy, npy_volume)
+    assert bpy.ops.volray.evic() == {"FINISHED"}
+    texts = labels(draw("VOLRAY_PT_results"))
+    assert obj.name in texts and any(t.startswith("EVIC ") and "20x20x20 dense" in t for t in texts), texts

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import bpy
 
-from . import engine, panels, preferences, properties
+from . import device_menu, engine, panels, preferences, properties
 from .ops import CLASSES as OPERATOR_CLASSES
 from .ops.import_volume import VOLRAY_FH_import_volume, menu_import
 
 CLASSES = (*preferences.CLASSES, *properties.CLASSES, *OPERATOR_CLASSES, VOLRAY_FH_import_volume,
-           *panels.CLASSES, engine.VolrayRenderEngine)
+           *device_menu.CLASSES, *panels.CLASSES, engine.VolrayRenderEngine)
 
 #: The handle of ``blender --command volray`` (Blender 4.2+), to unregister it.
 _cli = None

@@ -10,7 +10,8 @@ from __future__ import annotations
 import bpy
 
 from ..core.settings import CHOICES
-from .results_store import table_rows, tvs_rbdv_ratios
+from .device_menu import draw_device
+from .results_store import table_volumes, tvs_rbdv_ratios
 from .volume_objects import is_volray_volume
 
 CATEGORY = "Volray"
@@ -104,7 +105,7 @@ class VOLRAY_PT_render_settings(bpy.types.Panel):
             col.prop(props, "elevation")
         elif props.camera_source == "SCENE":
             col.prop(props, "match_scene_aspect")
-        layout.prop(props, "device")
+        draw_device(layout, props, "VOLRAY_MT_devices")
         row = layout.row(align=True)
         row.prop(props, "sequential")
         row.prop(props, "reference")
@@ -115,8 +116,20 @@ def _cell(value: float, fmt: str) -> str:
     return "-" if value is None or value < 0 else fmt.format(value)
 
 
+def _seconds(value: float) -> str:
+    """A time that reads at a glance: milliseconds below a second."""
+    if value is None or value < 0:
+        return "-"
+    return f"{value * 1e3:.1f} ms" if value < 1.0 else f"{value:.2f} s"
+
+
 class VOLRAY_PT_results(bpy.types.Panel):
-    """The speedup table (per volume and variant), the selected run's statistics and export."""
+    """The speedup table: a box per volume (its EVIC, then a two-line row per variant), and export.
+
+    Rows are two lines so the table reads at the sidebar's default width: the variant (a button
+    that shows its image; the tooltip has the full numbers) with its speedup, then the parallel
+    and sequential times, and the error against the float64 reference when it was measured.
+    """
 
     bl_label = "Volray Results"
     bl_idname = "VOLRAY_PT_results"
@@ -127,37 +140,54 @@ class VOLRAY_PT_results(bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         table = context.scene.volray_results
-        if not table.runs:
+        if not table.runs and not table.volumes:
             layout.label(text="No results: render or benchmark a volume")
             return
-        layout.label(text=f"Parallel: {table.parallel_device}")
-        layout.label(text=f"Sequential: {table.sequential_device}")
-        layout.label(text=table.settings_text)
+        col = layout.column(align=True)
+        if table.parallel_device:
+            col.label(text=table.parallel_device, icon="MEMORY")
+            col.label(text=f"Sequential: {table.sequential_device}")
+            col.label(text=table.settings_text)
         if not table.complete:
-            layout.label(text="Incomplete: the benchmark was cancelled or stopped", icon="ERROR")
-        grid = layout.grid_flow(columns=5, row_major=True, even_columns=False, align=True)
-        for head in ("Volume", "Variant", "Seq s", "Par s", "Speedup"):
-            grid.label(text=head)
-        for i, run in table_rows(table):
-            grid.operator("volray.show_image", text=run.volume, emboss=i == table.active).index = i
-            grid.label(text=run.variant)
-            grid.label(text=_cell(run.sequential_s, "{:.3f}"))
-            grid.label(text=_cell(run.parallel_s, "{:.4f}"))
-            grid.label(text=_cell(run.speedup, "x{:.1f}"))
-        ratios = tvs_rbdv_ratios(table)
-        if ratios:
+            layout.label(text="Incomplete: cancelled or stopped", icon="ERROR")
+        ratios = {vol: ratio for vol, _tvs, _rbdv, ratio in tvs_rbdv_ratios(table)}
+        for volume, name, runs in table_volumes(table):
             box = layout.box()
-            box.label(text="TVS vs RBDV (parallel s, TVS / RBDV)")
-            for vol, tvs, rbdv, ratio in ratios:
-                box.label(text=f"{vol}: {_cell(tvs, '{:.4f}')} / {_cell(rbdv, '{:.4f}')}  {_cell(ratio, 'x{:.2f}')}")
+            head = box.column(align=True)
+            head.label(text=name, icon="VOLUME_DATA")
+            facts = []
+            if volume is not None and volume.evic >= 0:
+                facts.append(f"EVIC {volume.evic:.3f}")
+            if volume is not None and volume.shape:
+                facts.append(f"{volume.shape} {volume.layout}")
+            if facts:
+                head.label(text=", ".join(facts))
+            for index, run in runs:
+                row_col = box.column(align=True)
+                top = row_col.row(align=True)
+                top.operator("volray.show_image", text=run.variant, emboss=index == table.active,
+                             icon="IMAGE_DATA").index = index
+                top.label(text=_cell(run.speedup, "x{:.1f}"))
+                times = _seconds(run.parallel_s)
+                if run.sequential_s >= 0:
+                    times += f", seq {_seconds(run.sequential_s)}"
+                row_col.label(text=times)
+                if run.psnr_db >= 0 or run.rmse >= 0:
+                    psnr, worst = _cell(run.psnr_db, "{:.1f}"), _cell(run.max_abs_error, "{:.1e}")
+                    row_col.label(text=f"PSNR {psnr} dB, max {worst}")
+            if ratios.get(name) is not None:
+                box.label(text=f"TVS / RBDV x{ratios[name]:.2f}")
         if 0 <= table.active < len(table.runs):
             run = table.runs[table.active]
             box = layout.box()
-            box.label(text=f"{run.volume} {run.variant}")
-            box.label(text=f"Samples taken {run.samples_taken:.0f}, shaded {run.samples_shaded:.0f}")
-            box.label(text=f"Bricks skipped {run.bricks_skipped:.0f}, rays stopped {run.rays_terminated:.0f}")
+            col = box.column(align=True)
+            col.label(text=f"{run.volume} {run.variant}")
+            col.label(text=f"Samples {run.samples_taken:.3g}")
+            col.label(text=f"Shaded {run.samples_shaded:.3g}")
+            col.label(text=f"Bricks skipped {run.bricks_skipped:.3g}")
+            col.label(text=f"Rays stopped {run.rays_terminated:.3g}")
             if run.psnr_db >= 0 or run.rmse >= 0:
-                box.label(text=f"RMSE {run.rmse:.2e}, max {run.max_abs_error:.2e}, PSNR {run.psnr_db:.1f} dB")
+                col.label(text=f"RMSE {run.rmse:.2e}")
         layout.operator("volray.export_table", icon="EXPORT")
 
 
@@ -213,7 +243,7 @@ class VOLRAY_PT_engine(VolrayEnginePanel, bpy.types.Panel):
         col.prop(props, "step")
         col.prop(props, "ert_threshold")
         col.prop(props, "brick")
-        layout.prop(props, "device")
+        draw_device(layout, props, "VOLRAY_MT_devices")
 
 
 class VOLRAY_PT_engine_film(VolrayEnginePanel, bpy.types.Panel):

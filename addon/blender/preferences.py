@@ -26,8 +26,10 @@ class VolrayPreferences(bpy.types.AddonPreferences):
                                        "read, other volumes): beyond this the least recently used are dropped")
 
     def draw(self, context):
+        from .device_menu import draw_device
+
         layout = self.layout
-        layout.prop(self, "device")
+        draw_device(layout, self, "VOLRAY_MT_default_devices", "Default Device")
         layout.prop(self, "cache_dir")
         layout.prop(self, "memory_mb")
         layout.operator("volray.device_info", icon="INFO")

@@ -128,12 +128,24 @@ class VolrayRun(bpy.types.PropertyGroup):
     image: StringProperty(name="Image", description="Name of the image datablock")
 
 
+class VolrayVolumeRow(bpy.types.PropertyGroup):
+    """What the table says of one volume: its EVIC, size and layout."""
+
+    name: StringProperty(name="Volume")
+    evic: FloatProperty(name="EVIC", default=-1.0, description="EVIC of the volume (-1: not computed)")
+    shape: StringProperty(name="Shape", description="Voxels as x by y by z")
+    layout: StringProperty(name="Layout", description="dense (the whole box) or sparse (bricks)")
+    transfer: StringProperty(name="Transfer Function")
+
+
 class VolrayResults(bpy.types.PropertyGroup):
-    """The latest results: rows, devices and settings, as the table shows them."""
+    """The latest results: rows, volumes, devices and settings, as the table shows them."""
 
     runs: CollectionProperty(type=VolrayRun)
+    volumes: CollectionProperty(type=VolrayVolumeRow)
     active: IntProperty(name="Active Row", default=0)
     parallel_device: StringProperty(name="Parallel Device")
+    parallel_device_full: StringProperty(name="Parallel Device (full)", description="Name, platform and driver")
     sequential_device: StringProperty(name="Sequential Device")
     settings_text: StringProperty(name="Settings")
     complete: BoolProperty(name="Complete", default=True)
@@ -155,7 +167,7 @@ class VolrayObjectSettings(bpy.types.PropertyGroup):
                                    description="Data value at ramp position 1 (Data Window)")
 
 
-CLASSES = (VolraySettings, VolrayRun, VolrayResults, VolrayObjectSettings)
+CLASSES = (VolraySettings, VolrayRun, VolrayVolumeRow, VolrayResults, VolrayObjectSettings)
 
 
 def register_properties() -> None:

@@ -49,18 +49,52 @@ def store_results(context, results: dict, *, show: bool = True) -> list:
             img = store_image(result_image_name(row["volume"], row["variant"]), row["_image"])
             item.image = img.name
             images.append(img)
+    for summary in results["volumes"]:
+        note_volume(table, summary["name"], summary.get("evic"), summary["shape"][::-1], summary["layout"],
+                    summary.get("transfer_function", ""))
     devices = results["devices"]
-    table.parallel_device = devices["parallel"]["name"]
+    from ..core.opencl.devices import short_device_name
+
+    parallel = devices["parallel"]
+    table.parallel_device = short_device_name(parallel["name"])
+    table.parallel_device_full = (f"{parallel['name']} ({parallel.get('platform', '?')}, "
+                                  f"driver {parallel.get('driver', '?')}, {parallel.get('chosen_by', '')})")
     seq = devices.get("sequential")
-    table.sequential_device = (seq.get("name", "not available") if seq and seq.get("available", True) else
-                               "not measured")
+    table.sequential_device = (short_device_name(seq.get("name", "not available")) + ", 1 core"
+                               if seq and seq.get("available", True) else "not measured")
     s = results["settings"]
-    table.settings_text = f"{s['width']}x{s['height']}, step {s['step']} voxel, ERT {s['ert_threshold']}"
+    table.settings_text = f"{s['width']}x{s['height']}, step {s['step']}, ERT {s['ert_threshold']}"
     table.complete = bool(results["complete"])
     table.json = json.dumps(merge_results(json.loads(table.json) if table.json else None, to_json(results)))
     if show and images:
         show_in_image_editor(context, images[-1])
     return images
+
+
+def note_volume(table, name: str, evic: float | None, shape_xyz, layout: str, transfer: str = "") -> None:
+    """Add or update the table's row for volume ``name`` (EVIC -1 keeps a value already there)."""
+    row = next((v for v in table.volumes if v.name == name), None)
+    if row is None:
+        row = table.volumes.add()
+        row.name = name
+    if evic is not None and evic >= 0:
+        row.evic = float(evic)
+    row.shape = "x".join(str(int(n)) for n in shape_xyz)
+    row.layout = layout
+    if transfer:
+        row.transfer = transfer
+
+
+def table_volumes(table) -> list[tuple[object | None, str, list[tuple[int, object]]]]:
+    """``(volume row or None, name, [(index, run)...])`` per volume, in the order of :func:`table_rows`,
+    then volumes measured (EVIC) but not rendered."""
+    groups: dict[str, list] = {}
+    for index, run in table_rows(table):
+        groups.setdefault(run.volume, []).append((index, run))
+    for volume in table.volumes:
+        groups.setdefault(volume.name, [])
+    rows = {v.name: v for v in table.volumes}
+    return [(rows.get(name), name, runs) for name, runs in groups.items()]
 
 
 def mark_incomplete(context, note: str) -> None:

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from .errors import ReaderError, VolumeError
-from .readers._common import check_file, check_voxels, describe, guarded, make_volume, value_range
+from .readers._common import check_file, check_voxels, describe, file_stem, guarded, make_volume, value_range
 from .readers.vdb_layout import check_layout
 from .readers.vdb_select import SCALAR_TYPES, choose_grid, refuse_grid
 from .sparse import CELL, CELL_BRICKS, MAX_EDGE, Assembler, SparseVolume, replicate_outside
@@ -43,6 +43,43 @@ _METHODS = ("cells", "leaves")
 _SPARSE_BOX = 1 << 24
 _SPARSE_RATIO = 64
 _module = None
+
+
+#: Distributions (``/etc/os-release`` ``ID`` or ``ID_LIKE``) whose package of OpenVDB's Python
+#: bindings is known, and its name.  Their Blender packages have no OpenVDB module of their own
+#: (blender.org builds bundle one from 4.4 on).
+_SYSTEM_PACKAGES = {"debian": "python3-openvdb", "ubuntu": "python3-openvdb"}
+
+
+def _os_release(path: str = "/etc/os-release") -> dict[str, str]:
+    """``/etc/os-release`` as a dict (empty where there is none: macOS, Windows)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return {}
+    pairs = (line.split("=", 1) for line in lines if "=" in line and not line.startswith("#"))
+    return {key.strip(): value.strip().strip('"') for key, value in pairs}
+
+
+def missing_openvdb_message(os_release: dict[str, str] | None = None) -> str:
+    """What to do when no OpenVDB module imports, for this system.
+
+    Every Volray import goes through a ``.vdb`` file (Blender's volume objects read nothing else),
+    so without the module nothing can be imported.  Linux distributions build Blender against the
+    system Python without OpenVDB's bindings; the fix there is a system package, named where it is
+    known (``python3-openvdb`` on Debian and Ubuntu).
+    """
+    release = _os_release() if os_release is None else os_release
+    ids = [release.get("ID", ""), *release.get("ID_LIKE", "").split()]
+    package = next((_SYSTEM_PACKAGES[i] for i in ids if i in _SYSTEM_PACKAGES), None)
+    base = "OpenVDB's Python module is not available, and Volray reads and writes volumes through it"
+    if package:
+        name = release.get("PRETTY_NAME") or release.get("NAME") or "this system"
+        return (f"{base}: on {name} install the package {package} (sudo apt install {package}) and "
+                f"restart Blender, or use a blender.org build (4.4+ bundles OpenVDB)")
+    return (f"{base}: use a blender.org build of Blender 4.4+ (or the bpy module 4.4+), which bundles it, "
+            f"or install your system's Python bindings of OpenVDB ('openvdb' or 'pyopenvdb') for this Python")
 
 
 def openvdb_module():
@@ -81,10 +118,7 @@ def openvdb_module():
         try:
             import pyopenvdb as module
         except ImportError:
-            raise ReaderError(
-                "OpenVDB's Python module is not available: run inside Blender 4.4+ (or the bpy module 4.4+), "
-                "or install a Python build of OpenVDB ('openvdb' or 'pyopenvdb')"
-            ) from None
+            raise ReaderError(missing_openvdb_message()) from None
     _module = module
     return module
 
@@ -254,7 +288,7 @@ def read_vdb(
         notes.append(transform_note)
     if notes:
         info["note"] = "; ".join(notes)
-    return make_volume(data, path, "vdb", info, spacing=spacing, origin=origin, name=name or entry["name"])
+    return make_volume(data, path, "vdb", info, spacing=spacing, origin=origin, name=name or file_stem(path))
 
 
 def _load(path: str, entry: dict, entries: list[dict]):
@@ -292,7 +326,7 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
     read["bricks_s"] = time.perf_counter() - t0
     info: dict = {}
     try:
-        volume = assembler.build(spacing=spacing, origin=origin_of(lo), name=name or entry["name"], info=info)
+        volume = assembler.build(spacing=spacing, origin=origin_of(lo), name=name or file_stem(path), info=info)
     except VolumeError as exc:
         raise ReaderError(f"{path}: {exc}") from None
     read["stored_bricks"] = volume.stored_bricks

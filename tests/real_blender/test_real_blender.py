@@ -3,6 +3,12 @@
 The zip that ``make extension`` built is installed the way a user installs it
 (``blender --command extension install-file``) into a fresh home, then:
 
+* what a user does with the panel, headless (``workflow_scenario.py``): every reader's format
+  imported and compared voxel for voxel, EVIC, render, benchmark, export, save, and the file
+  opened again in a new process (``reopen_scenario.py``);
+* ``samples/render.py`` through ``blender --background --python``, and the extension's own
+  command line, ``blender --command volray render|benchmark|evic``, bad input included;
+* the import without OpenVDB's module (as on a distribution that lacks ``python3-openvdb``);
 * the render engine through the binary's own command line (``blender -b scene.blend -f 1`` and
   ``-a``), on a scene saved by ``engine_scenario.py``;
 * the GUI under Xvfb (``gui.sh`` and ``viewport_scenario.py``): the 3D View in Rendered mode with
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -27,7 +34,10 @@ pytestmark = pytest.mark.real_blender
 ROOT = Path(__file__).resolve().parents[2]
 TOOL = ROOT / "tools" / "real_blender.sh"
 OUT = Path(os.environ.get("VOLRAY_BLENDER_OUT", ROOT / "out" / "test-blender"))
-ENGINE_CT = ROOT.parent / "shared" / "data" / "engine_ct" / "engine.npy"
+SHARED = ROOT.parent / "shared" / "data"
+ENGINE_CT = SHARED / "engine_ct" / "engine.npy"
+#: What Blender itself prints to stderr at every start in the chroot (real-blender.md): not Volray's.
+BLENDER_NOISE = ("could not get a list of mounted file-systems",)
 
 
 def chroot(*command: str, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -41,6 +51,14 @@ def chroot(*command: str, timeout: int = 600) -> subprocess.CompletedProcess:
 def ok(done: subprocess.CompletedProcess) -> str:
     assert done.returncode == 0, f"exit {done.returncode}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
     return done.stdout
+
+
+def fresh(name: str) -> Path:
+    """``OUT/name``, emptied: what a test checks there is what this run wrote."""
+    folder = OUT / name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    return folder
 
 
 def rgb(path: Path, width: int, height: int) -> np.ndarray:
@@ -113,3 +131,98 @@ def test_the_viewport_draws_the_volume_in_rendered_mode_and_follows_the_view(ins
     assert moved > 2.0, f"orbiting the view moves the volume (mean change {moved:.1f})"
     text = (OUT / "gui" / "log.txt").read_text()
     assert "failed" not in text
+
+
+def test_every_format_evic_render_benchmark_export_save_and_reopen(installed):
+    fresh("workflow")
+    extra = [f"/shared/data/{name}" for name in ("engine_ct/engine.nrrd", "vdb/smoke1.vdb") if (SHARED / name).exists()]
+    ok(chroot("blender", "-b", "--python", "/repo/tests/real_blender/workflow_scenario.py", "--", "/out/workflow",
+              *extra))
+    report = json.loads((OUT / "workflow" / "workflow.json").read_text())
+    assert not report["errors"], "\n".join(report["errors"])
+    formats = report["formats"]
+    assert sorted(formats) == ["dicom", "nifti", "npy", "npz", "nrrd", "raw", "tiff", "tiff_folder", "vdb"]
+    for fmt, seen in formats.items():
+        assert seen.get("shape") == [20, 24, 28] and seen["max_abs_difference"] == 0.0, (fmt, seen)
+    assert report["evic"]["operator"] > 0 and report["evic"]["operator"] == pytest.approx(report["evic"]["numpy"],
+                                                                                          rel=1e-6)
+    alphas = {variant: seen["alpha_mean"] for variant, seen in report["render"].items()}
+    assert sorted(alphas) == ["BVR", "FAST", "RBDV", "TVS"] and min(alphas.values()) > 0.02, alphas
+    assert alphas["TVS"] == pytest.approx(alphas["BVR"], abs=1e-4) == alphas["RBDV"]
+    for row in report["benchmark"]:
+        assert row["sequential_s"] > 0 and row["parallel_s"] > 0 and row["speedup"] > 0, row
+        assert row["psnr_db"] > 40, f"against the float64 reference: {row}"
+    assert report["table_volumes"][-1]["evic"] == report["evic"]["operator"]
+    assert report["export"] == ["table.csv", "table.json", "table.md"]
+    assert "| BVR" in (OUT / "workflow" / "table.md").read_text()
+
+    ok(chroot("blender", "-b", "/out/workflow/workflow.blend", "--python", "/repo/tests/real_blender/reopen_scenario.py",
+              "--", "/out/workflow"))
+    again = json.loads((OUT / "workflow" / "reopen.json").read_text())
+    assert not again["errors"], "\n".join(again["errors"])
+    assert again["objects"] == report["saved"]["objects"] and again["runs"] == report["saved"]["runs"]
+    assert again["settings"] == {"width": 96, "height": 72}
+    assert again["fast_alpha_mean"] == pytest.approx(report["render"]["FAST"]["alpha_mean"], abs=1e-6), \
+        "the reopened file renders the same image"
+
+
+def volray_errors(stderr: str) -> list[str]:
+    """stderr without Blender's own start-up lines."""
+    return [line for line in stderr.splitlines() if line.strip() and line.strip() not in BLENDER_NOISE]
+
+
+def test_samples_render_py_through_blender_python(installed):
+    fresh("samples")
+    done = ok(chroot("bash", "-c", "cd /tmp && blender -b --python /repo/samples/render.py -- sample:metal_plate:40 "
+                     "--variants BVR,FAST --size 48 32 --repeats 1 --out /out/samples"))
+    results = json.loads((OUT / "samples" / "results.json").read_text())
+    assert [r["variant"] for r in results["runs"]] == ["BVR", "FAST"] and "wrote /out/samples/results.json" in done
+    assert all(r["speedup"] > 0 for r in results["runs"])
+    assert sorted(p.name for p in (OUT / "samples").glob("*.png")) == ["metal_plate_BVR.png", "metal_plate_FAST.png"]
+
+
+def test_the_command_line_of_the_installed_extension(installed, volume_file):
+    fresh("cli")
+    command = ("blender", "--command", "volray")
+    ok(chroot(*command, "render", volume_file, "--variants", "BVR,FAST", "--size", "64", "48", "--out", "/out/cli/render"))
+    rendered = json.loads((OUT / "cli" / "render" / "results.json").read_text())
+    assert [r["variant"] for r in rendered["runs"]] == ["BVR", "FAST"]
+    assert all(r["sequential_s"] is None for r in rendered["runs"]), "render: no baseline"
+    ok(chroot(*command, "benchmark", volume_file, "--variants", "TVS,RBDV", "--size", "64", "48", "--repeats", "1",
+              "--reference", "--out", "/out/cli/benchmark"))
+    timed = json.loads((OUT / "cli" / "benchmark" / "results.json").read_text())["runs"]
+    assert all(r["speedup"] > 0 and r["psnr_db"] > 40 for r in timed), timed
+    done = chroot(*command, "evic", volume_file, "--json", "/out/cli/evic.json")
+    ok(done)
+    evic = json.loads((OUT / "cli" / "evic.json").read_text())
+    assert evic[0]["value"] > 0 and evic[0]["shape"] == rendered["volumes"][0]["shape"]
+    for bad in (["render", "/no/such/volume.nrrd", "--out", "/out/cli/bad"],
+                ["render", volume_file, "--variants", "WARP", "--out", "/out/cli/bad"],
+                ["benchmark", volume_file, "--size", "0", "9", "--out", "/out/cli/bad"],
+                ["evic", "/no/such/volume.nii"],
+                ["nonsense"]):
+        done = chroot(*command, *bad)
+        lines = volray_errors(done.stderr)
+        assert done.returncode == 2 and len(lines) == 1 and "error:" in lines[0], (bad, done.returncode, done.stderr)
+    assert not (OUT / "cli" / "bad").exists(), "bad input writes nothing"
+
+
+def test_without_openvdb_the_import_names_the_package_to_install(installed):
+    # New content (the cache would otherwise hold its VDB already), pyopenvdb blocked as if not installed.
+    fresh("no_vdb")
+    np.save(OUT / "no_vdb" / "fresh.npy", np.random.default_rng(os.getpid()).random((12, 10, 8), dtype=np.float32))
+    script = ("import sys; sys.modules['pyopenvdb'] = None\n"
+              "import bpy\n"
+              "before = len(bpy.data.objects)\n"
+              "try:\n"
+              "    bpy.ops.volray.import_volume(filepath='/out/no_vdb/fresh.npy')\n"
+              "except RuntimeError as exc:\n"
+              "    print('REFUSED', exc)\n"
+              "print('OBJECTS', before, len(bpy.data.objects))\n")
+    (OUT / "no_vdb" / "script.py").write_text(script)
+    done = ok(chroot("blender", "-b", "--python", "/out/no_vdb/script.py"))
+    refused = next(line for line in done.splitlines() if line.startswith("REFUSED"))
+    assert "install the package python3-openvdb (sudo apt install python3-openvdb)" in refused, refused
+    assert "Debian GNU/Linux" in refused, refused
+    counts = next(line for line in done.splitlines() if line.startswith("OBJECTS")).split()[1:]
+    assert counts[0] == counts[1], "a refused import leaves nothing behind"

@@ -16,6 +16,24 @@ class VOLRAY_OT_show_image(bpy.types.Operator):
     index: IntProperty(name="Row", default=-1, description="Results row (-1: the active row)")
 
     @classmethod
+    def description(cls, context, properties):
+        """The row's full numbers, which the narrow table abbreviates."""
+        table = context.scene.volray_results
+        index = table.active if properties.index < 0 else properties.index
+        if not 0 <= index < len(table.runs):
+            return "Show the image of a results row in the Image Editor"
+        run = table.runs[index]
+        parts = [f"{run.volume}, {run.variant}: parallel {run.parallel_s:.4f} s on {table.parallel_device_full}"]
+        if run.sequential_s >= 0:
+            parts.append(f"sequential {run.sequential_s:.3f} s ({table.sequential_device}), "
+                         f"speedup x{run.speedup:.2f}")
+        if run.rmse >= 0:
+            parts.append(f"against the float64 reference: RMSE {run.rmse:.3e}, max {run.max_abs_error:.3e}, "
+                         f"PSNR {run.psnr_db:.2f} dB")
+        parts.append("Click to show its image")
+        return ".\n".join(parts)
+
+    @classmethod
     def poll(cls, context):
         return len(context.scene.volray_results.runs) > 0
 

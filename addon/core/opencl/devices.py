@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from dataclasses import dataclass, field
 
 from ..errors import DeviceError
@@ -63,6 +64,41 @@ def list_devices() -> list[dict]:
             info = describe(device)
             info["id"] = f"{p_index}:{d_index}"
             out.append(info)
+    return out
+
+
+#: Words in device names that take room and say nothing to a user choosing between devices.
+_NAME_NOISE = re.compile(r"\((?:R|TM|tm|r)\)|\bCorporation\b")
+
+
+def short_device_name(name: str) -> str:
+    """A device name that fits a narrow sidebar: no trademark marks, no PoCL prefix, no clock speed.
+
+    ``pthread-Intel(R) Xeon(R) CPU @ 2.20GHz`` becomes ``Intel Xeon CPU``; a GPU's marketing name
+    (``NVIDIA GeForce RTX 4090``) is already short and stays as it is.
+    """
+    text = name.strip()
+    text = re.sub(r"^(?:pthread|basic|cpu)(?:-[a-z0-9_]+)*-(?=[A-Z])", "", text)  # PoCL's driver and CPU prefix
+    text = _NAME_NOISE.sub("", text)
+    text = re.sub(r"\s*@\s*[\d.]+\s*[GM]Hz", "", text)
+    text = re.sub(r"\s+", " ", text).strip()
+    return text or name.strip()
+
+
+def device_menu_entries(devices: list[dict]) -> list[dict]:
+    """What a device dropdown offers: ``spec`` (what to store), ``label`` (short), ``description`` (full).
+
+    A device is stored by its name, so a saved file picks the same card on another machine with the
+    same cards in another order; where two devices share a name it is stored as ``P:D``.
+    """
+    names = [d["name"] for d in devices]
+    out = []
+    for d in devices:
+        spec = d["name"] if names.count(d["name"]) == 1 else d["id"]
+        label = short_device_name(d["name"]) + ("" if spec == d["name"] else f" ({d['id']})")
+        out.append({"spec": spec, "label": label,
+                    "description": f"{d['name']} ({d['platform']}, {d['type']}, {d['compute_units']} compute "
+                                   f"units, {d['global_mem_bytes'] / 2**30:.1f} GiB)"})
     return out
 
 
