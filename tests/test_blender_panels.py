@@ -389,7 +389,7 @@ def test_render_properties_and_object_data_panels_draw(clean_scene, npy_volume):
 
     clean_scene.render.engine = "VOLRAY"
     log = draw("VOLRAY_PT_engine")
-    assert "Renders volume objects only: meshes are not rendered" in labels(log)
+    assert "Volume objects only, no meshes" in labels(log)
     for name in ("engine_variant", "layout_choice", "step", "ert_threshold"):
         assert ("prop", name) in log
     assert any(e[0] == "menu" and e[1] == "VOLRAY_MT_devices" for e in log)

@@ -106,9 +106,9 @@ class VOLRAY_PT_render_settings(bpy.types.Panel):
         elif props.camera_source == "SCENE":
             col.prop(props, "match_scene_aspect")
         draw_device(layout, props, "VOLRAY_MT_devices")
-        row = layout.row(align=True)
-        row.prop(props, "sequential")
-        row.prop(props, "reference")
+        col = layout.column(align=True)  # one per line: side by side, the sidebar cuts their names
+        col.prop(props, "sequential")
+        col.prop(props, "reference")
         layout.prop(props, "repeats")
 
 
@@ -236,7 +236,7 @@ class VOLRAY_PT_engine(VolrayEnginePanel, bpy.types.Panel):
         layout.use_property_split = True
         props = context.scene.volray
         col = layout.column()
-        col.label(text="Renders volume objects only: meshes are not rendered", icon="INFO")
+        col.label(text="Volume objects only, no meshes", icon="INFO")
         col.prop(props, "engine_variant")
         col.prop(props, "layout_choice")
         col = layout.column(align=True)

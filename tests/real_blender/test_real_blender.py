@@ -116,21 +116,40 @@ def test_f12_and_an_animation_through_the_binary(installed, volume_file):
         "the camera moves: three different frames"
 
 
-def test_the_viewport_draws_the_volume_in_rendered_mode_and_follows_the_view(installed, volume_file):
-    log = ok(chroot("bash", "/repo/tests/real_blender/gui.sh", "/out/gui", volume_file, timeout=300))
+def text_lines(crop: np.ndarray) -> int:
+    """Lines of text in a crop of Blender's dark UI: bands of pixel rows holding light (text) pixels."""
+    texty = (crop.mean(axis=2) > 170).sum(axis=1) >= 2
+    return int((np.diff(np.r_[0, texty.astype(np.int8), 0]) == 1).sum())
+
+
+def crops(shot: np.ndarray, regions: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The main region left of the sidebar (60 px in from its edges) and the sidebar without its tabs."""
+    main, side = regions["main"], regions["sidebar"]
+    view = shot[main["y"] + 60:main["y"] + main["height"] - 60, main["x"] + 60:side["x"] - 10]
+    panel = shot[side["y"]:side["y"] + side["height"], side["x"]:side["x"] + side["width"] - 24]
+    return view, panel
+
+
+def test_the_gui_sidebar_the_rendered_viewport_and_the_results_table(installed, volume_file):
+    log = ok(chroot("bash", "/repo/tests/real_blender/gui.sh", "/out/gui", volume_file, timeout=400))
     assert "engine VOLRAY, shading RENDERED" in log, log
-    region = json.loads((OUT / "gui" / "region.json").read_text())
-    shots = [rgb(OUT / "gui" / f"shot{i}.rgb", 1600, 900).astype(np.int16) for i in (1, 2)]
-    top = region["window_height"] - region["y"] - region["height"]
-    views = [s[top + 60:top + region["height"] - 60, region["x"] + 60:region["x"] + region["width"] - 60] for s in shots]
-    for view in views:
+    assert "failed" not in log and "no Volray tab" not in log, log
+    assert "3D View sidebar tab: Volray" in log and "Image Editor sidebar tab: Volray" in log, log
+    shots = [rgb(OUT / "gui" / f"shot{i}.rgb", 1600, 900).astype(np.int16) for i in (1, 2, 3)]
+    viewport = json.loads((OUT / "gui" / "region1.json").read_text())
+    (view1, panel1), (view2, _) = crops(shots[0], viewport), crops(shots[1], viewport)
+    for view in (view1, view2):
         # the viewport's grey background is flat; the ray-cast volume is bright and lit
         bright = (view.mean(axis=2) > 150).mean()
         assert bright > 0.03, f"the volume is visible: {bright:.3f} of the viewport is bright"
-    moved = np.abs(views[0] - views[1]).mean()
+    moved = np.abs(view1 - view2).mean()
     assert moved > 2.0, f"orbiting the view moves the volume (mean change {moved:.1f})"
-    text = (OUT / "gui" / "log.txt").read_text()
-    assert "failed" not in text
+    assert text_lines(panel1) >= 15, f"the Volray sidebar is drawn ({text_lines(panel1)} lines of text)"
+    # the Image Editor: the FAST image, and the table beside it (4 variants of two lines, the volume's box...)
+    image, table = crops(shots[2], json.loads((OUT / "gui" / "region3.json").read_text()))
+    assert (image.mean(axis=2) > 150).mean() > 0.03, "the rendered image shows in the Image Editor"
+    rows = int(log.split("benchmark: ")[1].split(" rows")[0])
+    assert rows == 4 and text_lines(table) >= 2 * rows + 6, f"the table shows its rows ({text_lines(table)} lines)"
 
 
 def test_every_format_evic_render_benchmark_export_save_and_reopen(installed):

@@ -1,17 +1,25 @@
-"""GUI scenario for a real Blender under Xvfb: the Volray engine in the viewport's Rendered mode.
+"""GUI scenario for a real Blender under Xvfb: the Volray sidebar, the Rendered viewport, the results table.
 
 Run as ``blender --python viewport_scenario.py -- OUT VOLUME``.  Steps are driven by
-``bpy.app.timers`` (the window must exist first) and by files in OUT, so the shell that runs
-it grabs the X screen between them (``tests/real_blender/run.sh``):
+``bpy.app.timers`` (the window must exist first) and by files in OUT, so the shell that runs it
+(``gui.sh``) clicks and grabs the X screen between them:
 
 1. import VOLUME with Volray, make Volray the render engine, frame it, switch the 3D View to
-   Rendered shading, open the sidebar's Volray tab; write ``OUT/step1``;
-2. once ``OUT/go1`` exists: orbit the view by 60 degrees and zoom out; write ``OUT/step2``;
-3. once ``OUT/go2`` exists: quit.
+   Rendered shading and open its sidebar; write ``OUT/region1.json`` (where the viewport and the
+   sidebar are) and ``OUT/step1``.  The shell clicks the sidebar's tabs until the Volray one is
+   open (``region.active_panel_category`` is read-only in 4.3: only a click opens a tab), grabs
+   ``shot1`` and writes ``go1``;
+2. orbit the view by 60 degrees and zoom out; ``step2``; the shell grabs ``shot2`` (``go2``);
+3. render four variants and benchmark them (the panel's buttons, synchronously), turn the 3D View
+   into an Image Editor showing the FAST image with its sidebar; ``region3.json`` and ``step3``;
+   the shell opens the sidebar's Volray tab (the results table), grabs ``shot3`` (``go3``);
+4. quit.
 
-``OUT/log.txt`` records what happened (the viewport engine's frames included).
+``OUT/log.txt`` records what happened; ``OUT/category`` is the open sidebar tab of the area
+being clicked, kept current by a timer so the shell knows when a click found the tab.
 """
 
+import json
 import math
 import sys
 import time
@@ -24,6 +32,8 @@ OUT = Path(ARGS[0] if ARGS else "/tmp/volray-gui")
 VOLUME = ARGS[1] if len(ARGS) > 1 else ""
 OUT.mkdir(parents=True, exist_ok=True)
 LOG = OUT / "log.txt"
+#: The area whose sidebar tab the watcher reports (the 3D View, then the same area as Image Editor).
+WATCHED = {"type": "VIEW_3D"}
 
 
 def log(text: str) -> None:
@@ -31,18 +41,49 @@ def log(text: str) -> None:
         fh.write(f"{time.strftime('%H:%M:%S')} {text}\n")
 
 
-def view3d():
+def fail(step: str, exc: Exception) -> None:
+    log(f"{step} failed: {exc!r}")
+    (OUT / "failed").write_text(repr(exc))
+
+
+def main_area(kind: str):
     for window in bpy.context.window_manager.windows:
         for area in window.screen.areas:
-            if area.type == "VIEW_3D":
-                region = next(r for r in area.regions if r.type == "WINDOW")
-                return window, area, region
-    raise RuntimeError("no 3D View")
+            if area.type == kind:
+                return window, area, next(r for r in area.regions if r.type == "WINDOW")
+    raise RuntimeError(f"no {kind} area")
+
+
+def region_box(region, window) -> dict:
+    """A region's rectangle on the X screen (y down; Blender's window coordinates are y up)."""
+    return {"x": region.x, "y": window.height - region.y - region.height, "width": region.width,
+            "height": region.height}
+
+
+def write_regions(name: str, kind: str) -> None:
+    window, area, main = main_area(kind)
+    sidebar = next(r for r in area.regions if r.type == "UI")
+    (OUT / name).write_text(json.dumps({"main": region_box(main, window), "sidebar": region_box(sidebar, window),
+                                        "window": [window.width, window.height]}))
+
+
+def watch():
+    """Keep ``OUT/category`` equal to the watched area's open sidebar tab."""
+    try:
+        _window, area, _main = main_area(WATCHED["type"])
+        sidebar = next(r for r in area.regions if r.type == "UI")
+        category = sidebar.active_panel_category
+        path = OUT / "category"
+        if not path.exists() or path.read_text() != category:
+            path.write_text(category)
+    except Exception:  # noqa: BLE001 - the area is being changed: try again on the next tick
+        return 0.1
+    return 0.1
 
 
 def step1():
     try:
-        window, area, region = view3d()
+        window, area, region = main_area("VIEW_3D")
         for obj in list(bpy.data.objects):  # the default cube, camera and light: Volray renders volumes only
             bpy.data.objects.remove(obj)
         with bpy.context.temp_override(window=window, area=area, region=region):
@@ -62,15 +103,10 @@ def step1():
         space.overlay.show_floor = False
         space.overlay.show_axis_x = space.overlay.show_axis_y = False
         log(f"engine {scene.render.engine}, shading {space.shading.type}, region {region.width}x{region.height}")
-        # where the viewport's pixels are on the X screen (window coordinates are y up)
-        import json
-
-        (OUT / "region.json").write_text(json.dumps({"x": region.x, "y": region.y, "width": region.width,
-                                                     "height": region.height, "window_height": window.height}))
+        write_regions("region1.json", "VIEW_3D")
         (OUT / "step1").write_text("1")
     except Exception as exc:  # noqa: BLE001 - the shell waits for step files: say what failed instead
-        log(f"step1 failed: {exc!r}")
-        (OUT / "failed").write_text(repr(exc))
+        fail("step1", exc)
     bpy.app.timers.register(step2, first_interval=0.5)
 
 
@@ -78,7 +114,8 @@ def step2():
     if not (OUT / "go1").exists():
         return 0.25
     try:
-        _window, area, _region = view3d()
+        _window, area, _region = main_area("VIEW_3D")
+        log(f"3D View sidebar tab: {next(r for r in area.regions if r.type == 'UI').active_panel_category}")
         r3d = area.spaces.active.region_3d
         from mathutils import Quaternion
 
@@ -88,8 +125,7 @@ def step2():
         log("view orbited by 60 degrees and zoomed out")
         (OUT / "step2").write_text("1")
     except Exception as exc:  # noqa: BLE001 - said in the log, the shell stops waiting
-        log(f"step2 failed: {exc!r}")
-        (OUT / "failed").write_text(repr(exc))
+        fail("step2", exc)
     bpy.app.timers.register(step3, first_interval=0.5)
     return None
 
@@ -97,9 +133,52 @@ def step2():
 def step3():
     if not (OUT / "go2").exists():
         return 0.25
+    try:
+        window, area, region = main_area("VIEW_3D")
+        props = bpy.context.scene.volray
+        props.width, props.height, props.repeats = 480, 360, 1
+        props.use_tvs = props.use_rbdv = True  # with BVR and FAST, on by default
+        with bpy.context.temp_override(window=window, area=area, region=region):
+            assert bpy.ops.volray.evic() == {"FINISHED"}
+            assert bpy.ops.volray.benchmark("EXEC_DEFAULT") == {"FINISHED"}
+        table = bpy.context.scene.volray_results
+        log(f"benchmark: {len(table.runs)} rows: " + ", ".join(f"{r.variant} x{r.speedup:.1f}" for r in table.runs))
+        fast = next(r for r in table.runs if r.variant == "FAST")
+        table.active = list(table.runs).index(fast)
+        area.type = "IMAGE_EDITOR"
+        space = area.spaces.active
+        space.image = bpy.data.images[fast.image]
+        space.show_region_ui = True
+        WATCHED["type"] = "IMAGE_EDITOR"
+        (OUT / "category").unlink(missing_ok=True)
+        bpy.app.timers.register(step3_regions, first_interval=0.5)  # the new area's regions exist after a redraw
+    except Exception as exc:  # noqa: BLE001
+        fail("step3", exc)
+    return None
+
+
+def step3_regions():
+    try:
+        _window, area, _region = main_area("IMAGE_EDITOR")
+        with bpy.context.temp_override(area=area, region=next(r for r in area.regions if r.type == "WINDOW")):
+            bpy.ops.image.view_all(fit_view=True)
+        write_regions("region3.json", "IMAGE_EDITOR")
+        log(f"Image Editor showing {area.spaces.active.image.name}")
+        (OUT / "step3").write_text("1")
+    except Exception as exc:  # noqa: BLE001
+        fail("step3", exc)
+    bpy.app.timers.register(step4, first_interval=0.5)
+
+
+def step4():
+    if not (OUT / "go3").exists():
+        return 0.25
+    _window, area, _region = main_area("IMAGE_EDITOR")
+    log(f"Image Editor sidebar tab: {next(r for r in area.regions if r.type == 'UI').active_panel_category}")
     log("quitting")
     bpy.ops.wm.quit_blender()
     return None
 
 
 bpy.app.timers.register(step1, first_interval=2.0)
+bpy.app.timers.register(watch, first_interval=1.0, persistent=True)
