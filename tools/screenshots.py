@@ -2,8 +2,8 @@
 
 ``make test-blender`` grabs the X screen (``out/test-blender/gui/shot*.rgb``, raw 1600x900 RGB); the
 pictures in ``docs/images/`` are those, box-filtered to 800x450, so the docs show what the current
-code draws in a real Blender; the results table is also kept at full size, cropped to the Image
-Editor, where halving would blur its text.
+code draws in a real Blender; the sidebars (the Volray panel, the results table) are also kept at
+full size, cropped around them, where halving would blur their text.
 """
 
 from __future__ import annotations
