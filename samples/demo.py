@@ -14,8 +14,10 @@ render script's format) and ``demo.blend`` with the objects, images and table.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -42,8 +44,15 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def start_blender():
     """bpy with Volray enabled from this source tree, as an installed extension would be."""
-    if "bpy" not in sys.modules:  # the bpy module: keep its preferences out of the user's home
-        os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="volray-demo-user-"))
+    if "bpy" not in sys.modules and "BLENDER_USER_RESOURCES" not in os.environ:
+        # the bpy module: keep its preferences out of the user's home, and the machine's /tmp clean after
+        user = tempfile.mkdtemp(prefix="volray-demo-user-")
+        os.environ["BLENDER_USER_RESOURCES"] = user
+        atexit.register(shutil.rmtree, user, ignore_errors=True)
+    # Made (and its removal registered) before bpy is imported: atexit runs last-in first-out, so
+    # this goes after bpy's own exit, which disables Volray and still imports from this folder.
+    repo_dir = Path(tempfile.mkdtemp(prefix="volray-demo-repo-"))
+    atexit.register(shutil.rmtree, repo_dir, ignore_errors=True)  # a symlink to the tree: only the link goes
     import importlib
 
     import bpy
@@ -53,7 +62,6 @@ def start_blender():
 
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()
-    repo_dir = Path(tempfile.mkdtemp(prefix="volray-demo-repo-"))
     (repo_dir / "volray").symlink_to(ROOT, target_is_directory=True)
     bpy.context.preferences.extensions.repos.new(name="Volray demo", module="volray_demo",
                                                  custom_directory=str(repo_dir), source="USER")
@@ -89,6 +97,8 @@ def main(argv: list[str]) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     bpy = start_blender()
+    # Converted VDBs beside demo.blend (which references them), not in the throw-away user folder.
+    bpy.context.preferences.addons[EXTENSION].preferences.cache_dir = str(out / "cache")
     from addon.core.images import write_png
     from addon.core.tables import results_markdown
 

@@ -83,11 +83,14 @@ def test_disable_and_enable_leave_nothing_stale(blender):
             assert "volray" not in dir(bpy.ops)
             assert import_menu_entries(blender) == 0
             assert blender not in bpy.context.preferences.addons
+            assert sys.modules[f"{blender}.addon.blender"]._cli is None, "blender --command volray is gone"
 
             module = addon_utils.enable(blender, default_set=True, handle_error=errors.append)
             assert not errors and module is not None, errors
             assert_enabled(blender)
             assert bpy.context.scene.volray.width == 77
+            if hasattr(bpy.utils, "register_cli_command"):
+                assert sys.modules[f"{blender}.addon.blender"]._cli is not None, "blender --command volray"
     finally:
         if blender not in bpy.context.preferences.addons:
             addon_utils.enable(blender, default_set=True)

@@ -427,8 +427,9 @@ def test_the_device_is_chosen_from_a_dropdown_with_automatic_first(clean_scene, 
     layout = LayoutRecorder()
     bpy.types.VOLRAY_MT_devices.draw(SimpleNamespace(layout=layout), bpy.context)
     entries = [e for e in layout.log if e[0] == "operator_property" and e[2] == "spec"]
-    assert entries[0][3] == "" and len(entries) >= 2, "Automatic, then the detected devices"
-    spec = entries[1][3]
+    devices = [e[3] for e in entries if e[3]]
+    assert entries[0][3] == "" and devices, "Automatic, then the detected devices"
+    spec = devices[0]
     assert bpy.ops.volray.set_device(spec=spec) == {"FINISHED"} and clean_scene.volray.device == spec
     label = menus.device_label(spec)
     assert "(R)" not in label and "pthread" not in label, label
@@ -441,6 +442,46 @@ def test_the_device_is_chosen_from_a_dropdown_with_automatic_first(clean_scene, 
     prefs = bpy.context.preferences.addons[blender].preferences
     assert bpy.ops.volray.set_device(spec=spec, target="PREFERENCES") == {"FINISHED"} and prefs.device == spec
     prefs.device = ""
+    # a refresh must not stick to the operator: the next pick sets the device
+    assert bpy.ops.volray.set_device(refresh=True) == {"FINISHED"}
+    assert bpy.ops.volray.set_device(spec=spec) == {"FINISHED"} and clean_scene.volray.device == spec
+    for name in ("spec", "target", "refresh"):
+        assert bpy.ops.volray.set_device.get_rna_type().properties[name].is_skip_save, name
+
+
+def test_without_opencl_the_dropdown_offers_automatic_and_says_what_to_install(clean_scene, blender, monkeypatch):
+    import bpy
+
+    menus = importlib.import_module(f"{blender}.addon.blender.device_menu")
+    devices = importlib.import_module(f"{blender}.addon.core.opencl.devices")
+    monkeypatch.setattr(devices, "list_devices", list)
+    menus.detected(refresh=True)
+    try:
+        layout = LayoutRecorder()
+        bpy.types.VOLRAY_MT_devices.draw(SimpleNamespace(layout=layout), bpy.context)
+        specs = [e[3] for e in layout.log if e[0] == "operator_property" and e[2] == "spec"]
+        assert specs == ["", ""], "Automatic and Refresh only"
+        text = " ".join(labels(layout.log))
+        assert "no OpenCL platform found" in text and "pip install pocl-binary-distribution" in text
+        assert all(len(t) <= 70 for t in labels(layout.log)), labels(layout.log)  # menus grow to fit, not forever
+    finally:
+        monkeypatch.undo()
+        menus.detected(refresh=True)
+
+
+def test_the_device_names_choose_their_own_device():
+    from addon.core.opencl.devices import choose_device, device_menu_entries, list_devices
+
+    for entry, device in zip(device_menu_entries(list_devices()), list_devices()):
+        assert choose_device(entry["spec"]).device.name.strip() == device["name"]
+    # a name inside another picks the whole name first; one CPU under two drivers reads differently
+    twins = [{"name": "Intel(R) Xeon(R) CPU", "id": "0:0", "platform": "Intel(R) OpenCL", "type": "CPU",
+              "compute_units": 2, "global_mem_bytes": 2**30},
+             {"name": "pthread-Intel(R) Xeon(R) CPU", "id": "1:0", "platform": "Portable Computing Language",
+              "type": "CPU", "compute_units": 2, "global_mem_bytes": 2**30}]
+    entries = device_menu_entries(twins)
+    assert [e["spec"] for e in entries] == ["Intel(R) Xeon(R) CPU", "pthread-Intel(R) Xeon(R) CPU"]
+    assert entries[0]["label"] != entries[1]["label"] and "Portable Computing Language" in entries[1]["label"]
 
 
 def test_evic_alone_gives_the_volume_its_box_in_the_table(clean_scene, npy_volume):

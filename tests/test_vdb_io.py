@@ -80,7 +80,7 @@ def test_the_missing_openvdb_message_names_the_system_package_where_it_is_known(
         assert "install the package python3-openvdb" in text and release.get("PRETTY_NAME", "Linux Mint") in text
     for other in ({"ID": "fedora"}, {}):  # no package name we know: the blender.org build and the bindings
         text = vdb_io.missing_openvdb_message(other)
-        assert "python3-openvdb" not in text and "blender.org build of Blender 4.4+" in text
+        assert "python3-openvdb" not in text and "blender.org build of Blender (it bundles OpenVDB" in text
     release = tmp_path / "os-release"
     release.write_text('# comment\nID=ubuntu\nPRETTY_NAME="Ubuntu 24.04 LTS"\n')
     assert vdb_io._os_release(str(release)) == {"ID": "ubuntu", "PRETTY_NAME": "Ubuntu 24.04 LTS"}

@@ -38,7 +38,9 @@ def device_label(spec: str) -> str:
     for entry in _ENTRIES or ():
         if entry["spec"] == spec:
             return entry["label"]
-    return spec
+    from ..core.opencl.devices import short_device_name
+
+    return short_device_name(spec)  # not listed yet this session (a reopened file), or typed by a script
 
 
 def _draw_entries(layout, target: str) -> None:
@@ -50,8 +52,11 @@ def _draw_entries(layout, target: str) -> None:
     for entry in entries:
         op = layout.operator("volray.set_device", text=entry["label"], icon="MEMORY")
         op.spec, op.target = entry["spec"], target
-    if _ERROR:
-        layout.label(text=_ERROR[:90], icon="ERROR")
+    if _ERROR:  # a menu line is short: the message in pieces, the fix included
+        first, _, rest = _ERROR.partition(": ")
+        layout.label(text=first, icon="ERROR")
+        for i, piece in enumerate(rest.split(", or ")):
+            layout.label(text=piece if i == 0 else f"or {piece}")
     layout.separator()
     op = layout.operator("volray.set_device", text="Refresh", icon="FILE_REFRESH")
     op.spec, op.target, op.refresh = "", target, True

@@ -139,7 +139,7 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
         if self.viewport is None:
             self.viewport = Viewport(self)
             self.viewport.update_scene(context, depsgraph)
-        self.viewport.draw(context, depsgraph)
+        self.viewport.draw(self, context, depsgraph)
 
 
 #: Blender panels that also show for Volray: output, dimensions, frame range, colour management,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,7 +85,10 @@ class Viewport:
     """The viewport state of one render engine instance (see the module docstring)."""
 
     def __init__(self, engine) -> None:
-        self.engine = engine
+        # Weak: the engine holds this object, and a strong reference back (with the worker thread
+        # holding it too) would keep both alive past the viewport, and its GPU texture past Blender's
+        # exit, which reports it as unfreed memory.
+        self._engine = weakref.ref(engine)
         self._cond = threading.Condition()
         self._job: Job | None = None
         self._published: Published | None = None
@@ -113,8 +117,8 @@ class Viewport:
         p = scene.volray
         return p.step, p.ert_threshold, p.brick, p.engine_variant, p.layout_choice, p.device
 
-    def draw(self, context, depsgraph) -> None:
-        """``view_draw``: post a job when the view moved, then draw the newest frame."""
+    def draw(self, engine, context, depsgraph) -> None:
+        """``view_draw`` of ``engine``: post a job when the view moved, then draw the newest frame."""
         region, r3d = context.region, context.region_data
         width, height = int(region.width), int(region.height)
         view = (tuple(map(tuple, r3d.view_matrix)), tuple(map(tuple, r3d.window_matrix)), r3d.is_perspective,
@@ -126,8 +130,8 @@ class Viewport:
             published = self._published
         if published is None:
             return
-        self.engine.update_stats("", published.text)
-        self._draw_frame(depsgraph.scene, published, width, height)
+        engine.update_stats("", published.text)
+        self._draw_frame(engine, depsgraph.scene, published, width, height)
 
     def _post(self, context, scene, r3d, width: int, height: int) -> None:
         from .camera_bridge import viewport_camera
@@ -143,7 +147,7 @@ class Viewport:
                             device_spec(context, props))
             self._cond.notify()
 
-    def _draw_frame(self, scene, published: Published, width: int, height: int) -> None:
+    def _draw_frame(self, engine, scene, published: Published, width: int, height: int) -> None:
         import gpu
         from gpu_extras.presets import draw_texture_2d
 
@@ -154,9 +158,9 @@ class Viewport:
             texture = gpu.types.GPUTexture((w, h), format="RGBA16F", data=buffer)
             self._texture = cached = (published.generation, published.level, texture)
         gpu.state.blend_set("ALPHA_PREMULT")
-        self.engine.bind_display_space_shader(scene)
+        engine.bind_display_space_shader(scene)
         draw_texture_2d(cached[2], (0, 0), width, height)
-        self.engine.unbind_display_space_shader()
+        engine.unbind_display_space_shader()
         gpu.state.blend_set("NONE")
 
     def stop(self) -> None:
@@ -164,6 +168,8 @@ class Viewport:
         with self._cond:
             self._alive = False
             self._cond.notify()
+        if threading.current_thread() is threading.main_thread():
+            self._texture = None  # GPU memory goes back here, on the thread that drew with it
 
     # ------------------------------------------------------------ worker thread
     def _run(self) -> None:
@@ -217,7 +223,10 @@ class Viewport:
             self._published = Published(job.generation, level, np.ascontiguousarray(image, np.float32), seconds,
                                         text)
             self.renders += 1
+        engine = self._engine()
         try:
-            self.engine.tag_redraw()  # only sets a flag the window manager reads: safe from this thread
+            if engine is None:
+                raise ReferenceError("the engine is gone")
+            engine.tag_redraw()  # only sets a flag the window manager reads: safe from this thread
         except ReferenceError:  # the engine was freed while this frame rendered
             self.stop()

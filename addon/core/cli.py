@@ -10,22 +10,29 @@ three share options, output and errors:
   medians), PNGs and ``results.json``;
 * ``evic``: EVIC of each volume as JSON on stdout (and ``--json`` when given).
 
-The JSON is ``docs/results-format.md``'s.  A VOLUME is a file or folder a Volray reader accepts, or
-``sample:NAME[:N]`` for a generated sample.  Bad input ends with one line on stderr and exit status 2,
-and nothing is written.
+The JSON is ``docs/results-format.md``'s.  A VOLUME is a file or folder a Volray reader accepts
+(``--raw-*`` give a headerless raw file its layout, ``--grid`` picks a VDB grid), or
+``sample:NAME[:N]`` for a generated sample.  Bad input ends with one line on stderr and exit status
+2, and nothing is written (a device named that is not there counts as bad input); a kernel the
+OpenCL driver fails to build is one line and exit status 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from .errors import VolrayError
+from .errors import KernelBuildError, VolrayError
 
 #: Exit status of bad input (as argparse uses).
 BAD_INPUT = 2
+#: Exit status when the input was fine but the driver failed to build a kernel.
+DEVICE_FAILED = 1
+#: What a headerless raw file is read as, by default.
+RAW_TYPES = ("uint8", "uint16", "int16", "uint32", "int32", "float32", "float64")
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -37,7 +44,12 @@ class OneLineParser(argparse.ArgumentParser):
 
 def _volume_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("volumes", nargs="+", help="volume files/folders, or sample:NAME[:N]")
-    parser.add_argument("--grid", default=None, help="VDB grid name")
+    parser.add_argument("--grid", default=None, help="VDB grid name (for .vdb files)")
+    parser.add_argument("--raw-shape", nargs=3, type=int, default=None, metavar=("Z", "Y", "X"),
+                        help="voxels of a headerless .raw/.bin file: slices, rows, columns")
+    parser.add_argument("--raw-dtype", choices=RAW_TYPES, default="uint8", help="voxel type of a raw file")
+    parser.add_argument("--raw-endian", choices=("little", "big"), default="little")
+    parser.add_argument("--raw-offset", type=int, default=0, help="header bytes before a raw file's voxels")
     parser.add_argument("--device", default=None, help="gpu, cpu, P:D or a device-name substring")
 
 
@@ -112,7 +124,22 @@ def parse_camera(text: str, projection: str, fov: float):
     return lambda vol: cam
 
 
-def load_volumes(specs: list[str], grid: str | None):
+def reader_options(path: str, args) -> dict:
+    """The options the reader of ``path`` takes from the command line (``--grid`` for VDB, ``--raw-*``)."""
+    from .readers import detect_format
+
+    fmt = detect_format(path)
+    if fmt == "vdb" and args.grid:
+        return {"grid": args.grid}
+    if fmt == "raw":
+        if args.raw_shape is None:
+            raise VolrayError(f"{path} is a headerless raw file: give --raw-shape Z Y X (and --raw-dtype)")
+        return {"shape": tuple(args.raw_shape), "dtype": args.raw_dtype, "endian": args.raw_endian,
+                "offset": args.raw_offset}
+    return {}
+
+
+def load_volumes(specs: list[str], args):
     """Volumes from files or ``sample:NAME[:N]`` specs."""
     from .phantoms import make_sample
     from .readers import read_volume
@@ -127,7 +154,7 @@ def load_volumes(specs: list[str], grid: str | None):
                 raise VolrayError(f"bad sample size in {spec!r}; use sample:NAME:N") from None
             volumes.append(make_sample(name, n))
         else:
-            volumes.append(read_volume(spec, **({"grid": grid} if grid else {})))
+            volumes.append(read_volume(spec, **reader_options(spec, args)))
     names = [v.name for v in volumes]
     for i, vol in enumerate(volumes):  # image names must not collide
         if names.count(vol.name) > 1:
@@ -135,11 +162,32 @@ def load_volumes(specs: list[str], grid: str | None):
     return volumes
 
 
+def failed(prog: str, exc: Exception) -> int:
+    """One line on stderr; the exit status: 1 when the driver failed to build a kernel, 2 for bad input."""
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    print(f"{prog}: error: {first}", file=sys.stderr)
+    return DEVICE_FAILED if isinstance(exc, KernelBuildError) else BAD_INPUT
+
+
+def writable_folder(path: Path, what: str) -> Path:
+    """``path`` as a folder that exists and can be written, made if missing; else a VolrayError."""
+    if path.exists() and not path.is_dir():
+        raise VolrayError(f"{what} {path} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise VolrayError(f"cannot create {what} {path}: {exc.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise VolrayError(f"{what} {path} is not writable")
+    return path
+
+
 def run_benchmark(args, prog: str, warmup: int = 1) -> int:
     """``render`` and ``benchmark``: images, ``results.json`` and a line per run."""
     from .benchmark import BenchmarkConfig, benchmark, to_json
     from .settings import RenderSettings
 
+    json_path = Path(args.json) if args.json else Path(args.out) / "results.json"
     try:
         settings = RenderSettings(width=args.size[0], height=args.size[1], step=args.step,
                                   ert_threshold=args.ert, brick=args.brick, tvs_test=args.tvs_test,
@@ -151,14 +199,20 @@ def run_benchmark(args, prog: str, warmup: int = 1) -> int:
             from .transfer import resolve
 
             resolve(args.transfer)  # fail on a bad preset before reading any volume
-        volumes = load_volumes(args.volumes, args.grid)
-        results = benchmark(volumes, config, transfer=args.transfer, camera=camera, out_dir=args.out)
-    except VolrayError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return BAD_INPUT
-    json_path = Path(args.json) if args.json else Path(args.out) / "results.json"
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(to_json(results), indent=2), encoding="utf-8")
+        volumes = load_volumes(args.volumes, args)
+        from .opencl.pool import parallel_renderer
+
+        parallel_renderer(args.device)  # a device that is not there is refused before anything is written
+        if json_path.is_dir():
+            raise VolrayError(f"--json {json_path} is a folder: give a file name")
+        # checked before any image is written: a results file that cannot be written must not
+        # leave the images without it
+        out_dir = writable_folder(Path(args.out), "--out folder")
+        writable_folder(json_path.parent, "the folder of --json")
+        results = benchmark(volumes, config, transfer=args.transfer, camera=camera, out_dir=out_dir)
+        json_path.write_text(json.dumps(to_json(results), indent=2), encoding="utf-8")
+    except (VolrayError, OSError) as exc:
+        return failed(prog, exc)
     for row in results["runs"]:
         speed = f"x{row['speedup']:.1f}" if row["speedup"] else "-"
         err = f" psnr {row['psnr_db']:.1f} dB" if row["psnr_db"] else ""
@@ -172,19 +226,21 @@ def run_evic(args, prog: str) -> int:
     from .opencl.evic_cl import evic_on_device
 
     try:
+        if args.json:
+            if Path(args.json).is_dir():
+                raise VolrayError(f"--json {args.json} is a folder: give a file name")
+            writable_folder(Path(args.json).parent, "the folder of --json")
         rows = []
-        for volume in load_volumes(args.volumes, args.grid):
+        for volume in load_volumes(args.volumes, args):
             result = evic_on_device(volume, args.device, intensities=args.intensities, absolute=args.absolute,
                                     wrap_rows=args.wrap_rows)
             rows.append({"volume": volume.name, "shape": list(volume.shape_xyz[::-1]), "layout": volume.layout,
                          **result.to_dict()})
-    except VolrayError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return BAD_INPUT
-    text = json.dumps(rows, indent=2, default=str)
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(text, encoding="utf-8")
+        text = json.dumps(rows, indent=2, default=str)
+        if args.json:
+            Path(args.json).write_text(text, encoding="utf-8")
+    except (VolrayError, OSError) as exc:
+        return failed(prog, exc)
     print(text)
     return 0
 

@@ -47,7 +47,7 @@ _module = None
 
 #: Distributions (``/etc/os-release`` ``ID`` or ``ID_LIKE``) whose package of OpenVDB's Python
 #: bindings is known, and its name.  Their Blender packages have no OpenVDB module of their own
-#: (blender.org builds bundle one from 4.4 on).
+#: (blender.org builds bundle one: ``pyopenvdb`` before 4.4, ``openvdb`` since).
 _SYSTEM_PACKAGES = {"debian": "python3-openvdb", "ubuntu": "python3-openvdb"}
 
 
@@ -77,8 +77,8 @@ def missing_openvdb_message(os_release: dict[str, str] | None = None) -> str:
     if package:
         name = release.get("PRETTY_NAME") or release.get("NAME") or "this system"
         return (f"{base}: on {name} install the package {package} (sudo apt install {package}) and "
-                f"restart Blender, or use a blender.org build (4.4+ bundles OpenVDB)")
-    return (f"{base}: use a blender.org build of Blender 4.4+ (or the bpy module 4.4+), which bundles it, "
+                f"restart Blender, or use a blender.org build of Blender, which bundles OpenVDB")
+    return (f"{base}: use a blender.org build of Blender (it bundles OpenVDB; the bpy module from 4.4), "
             f"or install your system's Python bindings of OpenVDB ('openvdb' or 'pyopenvdb') for this Python")
 
 

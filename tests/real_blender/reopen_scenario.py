@@ -2,7 +2,8 @@
 
 Run as ``blender -b OUT/workflow.blend --python reopen_scenario.py -- OUT``.  The objects, the
 results table and the settings must have come back with the file, and the active volume must
-render again from its VDB (the same FAST image as before saving).  Writes ``OUT/reopen.json``.
+render again from its VDB (the same FAST image as before saving).  Writes ``OUT/reopen.json`` and
+``OUT/fast_reopened.npy``.
 """
 
 import importlib
@@ -18,11 +19,11 @@ OUT = Path(sys.argv[sys.argv.index("--") + 1])
 REPORT = {"errors": []}
 
 
-def alpha_mean(image_name: str) -> float:
+def pixels_of(image_name: str) -> np.ndarray:
     img = bpy.data.images[image_name]
     pixels = np.empty(img.size[0] * img.size[1] * 4, np.float32)
     img.pixels.foreach_get(pixels)
-    return float(pixels[3::4].mean())
+    return pixels.reshape(img.size[1], img.size[0], 4)
 
 
 try:
@@ -42,7 +43,7 @@ try:
         setattr(scene.volray, f"use_{variant}", variant == "fast")
     assert bpy.ops.volray.render() == {"FINISHED"}
     run = next(r for r in scene.volray_results.runs if r.volume == obj.name and r.variant == "FAST")
-    REPORT["fast_alpha_mean"] = alpha_mean(run.image)
+    np.save(OUT / "fast_reopened.npy", pixels_of(run.image))
 except Exception:  # noqa: BLE001 - the test reads the traceback
     REPORT["errors"].append(traceback.format_exc())
 (OUT / "reopen.json").write_text(json.dumps(REPORT, indent=2), encoding="utf-8")

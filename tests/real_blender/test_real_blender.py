@@ -149,12 +149,16 @@ def test_the_gui_sidebar_the_rendered_viewport_and_the_results_table(installed, 
     image, table = crops(shots[2], json.loads((OUT / "gui" / "region3.json").read_text()))
     assert (image.mean(axis=2) > 150).mean() > 0.03, "the rendered image shows in the Image Editor"
     rows = int(log.split("benchmark: ")[1].split(" rows")[0])
-    assert rows == 4 and text_lines(table) >= 2 * rows + 6, f"the table shows its rows ({text_lines(table)} lines)"
+    # devices and settings 3, the volume's box 2 + 2 per row + the TVS/RBDV ratio, the selected run 5, export 1
+    assert rows == 4 and text_lines(table) >= 2 * rows + 12, f"the table shows its rows ({text_lines(table)} lines)"
+    blender_log = (OUT / "gui" / "blender.log").read_text()  # a panel's draw() that raised prints here
+    errors = [line for line in blender_log.splitlines() if "Traceback" in line or line.startswith("Error")]
+    assert errors == [], blender_log[-3000:]
 
 
 def test_every_format_evic_render_benchmark_export_save_and_reopen(installed):
     fresh("workflow")
-    extra = [f"/shared/data/{name}" for name in ("engine_ct/engine.nrrd", "vdb/smoke1.vdb") if (SHARED / name).exists()]
+    extra = [f"/shared/data/{name}" for name in ("vdb/smoke1.vdb", "engine_ct/engine.nrrd") if (SHARED / name).exists()]
     ok(chroot("blender", "-b", "--python", "/repo/tests/real_blender/workflow_scenario.py", "--", "/out/workflow",
               *extra))
     report = json.loads((OUT / "workflow" / "workflow.json").read_text())
@@ -181,8 +185,11 @@ def test_every_format_evic_render_benchmark_export_save_and_reopen(installed):
     assert not again["errors"], "\n".join(again["errors"])
     assert again["objects"] == report["saved"]["objects"] and again["runs"] == report["saved"]["runs"]
     assert again["settings"] == {"width": 96, "height": 72}
-    assert again["fast_alpha_mean"] == pytest.approx(report["render"]["FAST"]["alpha_mean"], abs=1e-6), \
-        "the reopened file renders the same image"
+    active = report["extra"][extra[-1]]["shape"] if extra else [20, 24, 28]  # the last import is the active one
+    assert again["voxels"]["shape"] == active, "the volume comes back from its VDB"
+    before, after = np.load(OUT / "workflow" / "fast.npy"), np.load(OUT / "workflow" / "fast_reopened.npy")
+    assert before.shape == after.shape and after[..., 3].mean() > 0.02
+    assert np.abs(before - after).max() <= 1e-5, "the reopened file renders the same image"
 
 
 def volray_errors(stderr: str) -> list[str]:
@@ -230,7 +237,7 @@ def test_without_openvdb_the_import_names_the_package_to_install(installed):
     # New content (the cache would otherwise hold its VDB already), pyopenvdb blocked as if not installed.
     fresh("no_vdb")
     np.save(OUT / "no_vdb" / "fresh.npy", np.random.default_rng(os.getpid()).random((12, 10, 8), dtype=np.float32))
-    script = ("import sys; sys.modules['pyopenvdb'] = None\n"
+    script = ("import sys; sys.modules['pyopenvdb'] = sys.modules['openvdb'] = None\n"
               "import bpy\n"
               "before = len(bpy.data.objects)\n"
               "try:\n"

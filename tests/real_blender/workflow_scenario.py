@@ -153,6 +153,7 @@ def main() -> None:
     assert bpy.ops.volray.render() == {"FINISHED"}
     table = scene.volray_results
     REPORT["render"] = {run.variant: {"image": run.image, "alpha_mean": alpha_mean(run.image)} for run in table.runs}
+    np.save(OUT / "fast.npy", pixels_of(next(r.image for r in table.runs if r.variant == "FAST")))
     props.sequential, props.reference = True, True
     assert bpy.ops.volray.benchmark() == {"FINISHED"}
     REPORT["benchmark"] = [{"volume": r.volume, "variant": r.variant, "sequential_s": r.sequential_s,
@@ -168,11 +169,15 @@ def main() -> None:
                        "active": obj.name}
 
 
-def alpha_mean(image_name: str) -> float:
+def pixels_of(image_name: str) -> np.ndarray:
     img = bpy.data.images[image_name]
     pixels = np.empty(img.size[0] * img.size[1] * 4, np.float32)
     img.pixels.foreach_get(pixels)
-    return float(pixels[3::4].mean())
+    return pixels.reshape(img.size[1], img.size[0], 4)
+
+
+def alpha_mean(image_name: str) -> float:
+    return float(pixels_of(image_name)[..., 3].mean())
 
 
 try:

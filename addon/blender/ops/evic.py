@@ -20,7 +20,8 @@ class VOLRAY_OT_evic(NeedsVolume, bpy.types.Operator):
         from .common import device_spec
 
         try:
-            result = evic_on_device(voxels_of(context.active_object), device_spec(context, context.scene.volray))
+            voxels = voxels_of(context.active_object)
+            result = evic_on_device(voxels, device_spec(context, context.scene.volray))
         except Exception as exc:  # noqa: BLE001
             return report_error(self, exc)
         from ..results_store import note_volume
@@ -28,7 +29,6 @@ class VOLRAY_OT_evic(NeedsVolume, bpy.types.Operator):
         props = context.scene.volray
         props.evic = float(result.value)
         props.evic_volume = context.active_object.name
-        voxels = voxels_of(context.active_object)
         note_volume(context.scene.volray_results, voxels.name, result.value, voxels.shape_xyz, voxels.layout)
         self.report({"INFO"}, f"EVIC of {context.active_object.name}: {result.value:.3f}")
         return {"FINISHED"}

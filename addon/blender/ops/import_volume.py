@@ -30,7 +30,7 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
     levelset: EnumProperty(name="Level Sets", items=[("refuse", "Refuse", "Refuse level-set grids"),
                                                      ("inside", "Inside = Dense", "Convert: inside is 1")],
                            default="refuse")
-    raw_shape: IntVectorProperty(name="Raw Shape", size=3, default=(0, 0, 0), min=0,
+    raw_shape: IntVectorProperty(name="Raw Shape (Z, Y, X)", size=3, default=(0, 0, 0), min=0,
                                  description="Voxels of a headerless .raw/.bin file as (z, y, x): slices, rows, "
                                              "columns (x varies fastest in the file)")
     raw_dtype: EnumProperty(name="Raw Type", items=[(t, t, f"{t} voxels") for t in RAW_TYPES], default="uint8")

@@ -13,11 +13,15 @@ class VOLRAY_OT_set_device(bpy.types.Operator):
     bl_label = "Set Device"
     bl_options = {"REGISTER", "UNDO", "INTERNAL"}
 
-    spec: StringProperty(name="Device", default="", description="Empty for automatic (first GPU, else the CPU)")
+    # SKIP_SAVE: a button sets only some of these, and Blender fills the rest from the last call
+    # (after one "Refresh", every device entry would refresh again instead of choosing).
+    spec: StringProperty(name="Device", default="", options={"SKIP_SAVE"},
+                         description="Empty for automatic (first GPU, else the CPU)")
     target: EnumProperty(name="Target", items=[("SCENE", "Scene", "This scene's device"),
                                                ("PREFERENCES", "Preferences", "The default device")],
-                         default="SCENE")
-    refresh: BoolProperty(name="Refresh", default=False, description="List the devices again instead")
+                         default="SCENE", options={"SKIP_SAVE"})
+    refresh: BoolProperty(name="Refresh", default=False, options={"SKIP_SAVE"},
+                          description="List the devices again instead")
 
     @classmethod
     def description(cls, context, properties):
@@ -26,6 +30,8 @@ class VOLRAY_OT_set_device(bpy.types.Operator):
         if properties.refresh:
             return "List the OpenCL devices again (after installing a driver)"
         if not properties.spec:
+            if properties.target == "SCENE":
+                return "Automatic: the preferences' default device, else the first GPU, else the CPU"
             return "Automatic: the first GPU, else the CPU (or PYOPENCL_CTX when set)"
         entry = next((e for e in detected() if e["spec"] == properties.spec), None)
         return entry["description"] if entry else properties.spec

@@ -14,13 +14,12 @@ from __future__ import annotations
 import importlib
 import math
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .peers_cycles import EXTENSION, import_volume, start_blender
+from .peers_cycles import EXTENSION, import_volume, scratch, start_blender
 
 
 def _module(name: str):
@@ -32,7 +31,7 @@ def f12(volume_path: str, width: int, height: int, repeats: int) -> dict:
     bpy = start_blender()
     from mathutils import Vector
 
-    work = Path(tempfile.mkdtemp(prefix="volray-bench-engine-"))
+    work = scratch("volray-bench-engine-")
     obj = import_volume(bpy, volume_path, str(work / "cache"), scale=0.01)
     scene = bpy.context.scene
     corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
@@ -75,7 +74,7 @@ def viewport_frames(volume_path: str, width: int, height: int, repeats: int) -> 
     readers = importlib.import_module(f"{EXTENSION}.addon.core.readers")
     vdb_io = importlib.import_module(f"{EXTENSION}.addon.core.vdb_io")
     # The viewport reads the object's file: write the CT as the VDB an import makes.
-    work = Path(tempfile.mkdtemp(prefix="volray-bench-viewport-"))
+    work = scratch("volray-bench-viewport-")
     vdb = work / "engine.vdb"
     volume = readers.read_volume(volume_path)
     vdb_io.write_vdb(volume, vdb, {"volray_source": volume_path})

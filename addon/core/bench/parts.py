@@ -192,11 +192,11 @@ def cycles(plan: Plan, out: Path, device) -> dict:
     for bv in _volumes(plan.cycles_volumes, plan):
         source = bv.source
         if bv.kind == "sample":  # the operator imports files: save the generated sample first
-            import tempfile
-
             import numpy as np
 
-            source = str(Path(tempfile.mkdtemp(prefix="volray-bench-")) / f"{bv.name}.npy")
+            from .peers_cycles import scratch
+
+            source = str(scratch("volray-bench-") / f"{bv.name}.npy")
             np.save(source, bv.volume.data)
         png = str(out / f"cycles_{bv.name}.png") if not plan.quick else None
         rows.append(render_cycles(source, bv.volume, preset_for(bv.volume), Camera.orbit_volume(bv.volume),

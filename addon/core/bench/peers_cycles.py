@@ -16,9 +16,11 @@ It path-traces scattering, so it is the artist's preview, not the same image.
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import math
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -33,10 +35,26 @@ from .volumes import ROOT
 EXTENSION = "bl_ext.volray_bench.volray"
 
 
+#: The extension repository (a folder with a symlink to the tree) this process enabled Volray from.
+_REPO: Path | None = None
+
+
+def scratch(prefix: str) -> Path:
+    """A temporary folder removed when the process exits (the bench leaves /tmp as it found it)."""
+    folder = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
 def start_blender():
     """bpy with Volray enabled from this source tree; returns the bpy module."""
-    if "bpy" not in sys.modules:  # keep the module's preferences out of the user's home
-        os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="volray-bench-user-"))
+    global _REPO
+    if "bpy" not in sys.modules:
+        # Made before bpy is imported, so their removal (atexit, last-in first-out) comes after bpy's own
+        # exit, which disables Volray and still imports from the repository folder.
+        if "BLENDER_USER_RESOURCES" not in os.environ:  # keep the module's preferences out of the user's home
+            os.environ["BLENDER_USER_RESOURCES"] = str(scratch("volray-bench-user-"))
+        _REPO = scratch("volray-bench-repo-")
     import bpy
 
     addon_utils = importlib.import_module("addon_utils")  # Blender's own module: importable only after bpy
@@ -44,7 +62,7 @@ def start_blender():
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()
     if EXTENSION not in bpy.context.preferences.addons:
-        repo_dir = Path(tempfile.mkdtemp(prefix="volray-bench-repo-"))
+        repo_dir = _REPO or scratch("volray-bench-repo-")
         (repo_dir / "volray").symlink_to(ROOT, target_is_directory=True)
         bpy.context.preferences.extensions.repos.new(name="Volray bench", module="volray_bench",
                                                      custom_directory=str(repo_dir), source="USER")
@@ -69,7 +87,7 @@ def import_timing(volume: Volume, repeats: int = 3) -> dict:
     import numpy as np
 
     bpy = start_blender()
-    work = Path(tempfile.mkdtemp(prefix="volray-bench-import-"))
+    work = scratch("volray-bench-import-")
     path = work / f"{volume.name}.npy"
     np.save(path, volume.data)
     times = []
@@ -135,7 +153,7 @@ def render_cycles(path: str, volume: Volume, tf: TransferFunction, camera: Camer
     bpy = start_blender()
     from mathutils import Vector
 
-    cache = tempfile.mkdtemp(prefix="volray-bench-cycles-")
+    cache = str(scratch("volray-bench-cycles-"))
     obj = import_volume(bpy, path, cache, scale=1.0)  # world units = the volume's own, like the camera's
     obj.data.materials.append(_material(bpy, volume, tf))
     scene = bpy.context.scene

@@ -89,13 +89,18 @@ def device_menu_entries(devices: list[dict]) -> list[dict]:
     """What a device dropdown offers: ``spec`` (what to store), ``label`` (short), ``description`` (full).
 
     A device is stored by its name, so a saved file picks the same card on another machine with the
-    same cards in another order; where two devices share a name it is stored as ``P:D``.
+    same cards in another order (:func:`choose_device` matches a whole name before a part of one);
+    where two devices share a name it is stored as ``P:D``.  Labels that would read the same (one
+    CPU under two drivers) name their platform.
     """
-    names = [d["name"] for d in devices]
+    names = [d["name"].strip() for d in devices]
+    labels = [short_device_name(name) for name in names]
     out = []
-    for d in devices:
-        spec = d["name"] if names.count(d["name"]) == 1 else d["id"]
-        label = short_device_name(d["name"]) + ("" if spec == d["name"] else f" ({d['id']})")
+    for d, name, label in zip(devices, names, labels):
+        # by name where the name finds this device alone (choose_device tries whole names first)
+        spec = name if names.count(name) == 1 else d["id"]
+        if labels.count(label) > 1:  # e.g. one CPU under two drivers: say which
+            label = f"{label} ({d['platform']})" if spec == name else f"{label} ({d['id']})"
         out.append({"spec": spec, "label": label,
                     "description": f"{d['name']} ({d['platform']}, {d['type']}, {d['compute_units']} compute "
                                    f"units, {d['global_mem_bytes'] / 2**30:.1f} GiB)"})
@@ -172,6 +177,9 @@ def _match(cl, platforms, devices, spec: str):
             return _safe_devices(cl, platforms[p_index])[d_index]
         except IndexError:
             raise DeviceError(f"no OpenCL device {spec!r}; available: {_names(devices)}") from None
+    for _, device in devices:  # a whole name first: "RTX 3080" must not pick a "RTX 3080 Ti" listed before it
+        if text == device.name.strip().lower():
+            return device
     for _, device in devices:
         if text in device.name.lower():
             return device
