@@ -107,6 +107,23 @@ def clip_rays(origins: np.ndarray, dirs: np.ndarray, box_min, box_max) -> tuple[
     return np.maximum(near.max(axis=-1), 0.0), far.min(axis=-1)
 
 
+def ray_steps(o: np.ndarray, d: np.ndarray, volume, settings: RenderSettings) -> tuple[np.ndarray, np.ndarray, float]:
+    """Where each ray enters the box, how many samples it takes there, and the step in world units.
+
+    A ray takes ``round((t1 - t0) / dt)`` samples (none where it misses), the count the kernels'
+    ``cast_ray`` takes too; more than ``settings.max_steps`` anywhere is a :class:`SettingsError`.
+    """
+    dt = settings.step * volume.min_spacing
+    t0, t1 = clip_rays(o, d, volume.box_min, volume.box_max)
+    with np.errstate(invalid="ignore"):
+        n = np.where(t1 > t0, np.maximum(0.0, np.ceil((t1 - t0) / dt - 0.5)), 0.0).astype(np.int64)
+    max_n = int(n.max(initial=0))
+    if max_n > settings.max_steps:
+        raise SettingsError(f"a ray needs {max_n} samples of '{volume.name}', more than max_steps = "
+                            f"{settings.max_steps}; increase the step ({settings.step} voxels) or max_steps")
+    return t0, n, dt
+
+
 def _check_table(table) -> np.ndarray:
     t = np.asarray(table, dtype=np.float64)
     if t.ndim != 2 or t.shape[1] != 4 or t.shape[0] < 2:
@@ -185,17 +202,11 @@ def render_reference(volume: Volume, table: np.ndarray, basis: RayBasis, setting
     spacing = np.asarray(volume.spacing, dtype=np.float64)
     origin = np.asarray(volume.origin, dtype=np.float64)
     h = volume.min_spacing
-    dt = settings.step * h
     sh = settings.shading
 
     o, d = (a.reshape(-1, 3) for a in basis.rays())
-    t0, t1 = clip_rays(o, d, volume.box_min, volume.box_max)
-    with np.errstate(invalid="ignore"):
-        n = np.where(t1 > t0, np.maximum(0.0, np.ceil((t1 - t0) / dt - 0.5)), 0.0).astype(np.int64)
+    t0, n, dt = ray_steps(o, d, volume, settings)
     max_n = int(n.max(initial=0))
-    if max_n > settings.max_steps:
-        raise SettingsError(f"a ray needs {max_n} samples, more than max_steps = {settings.max_steps}; "
-                            f"increase the step ({settings.step} voxels) or max_steps")
 
     rays = len(o)
     colour, depth = np.zeros((rays, 3)), np.zeros(rays)

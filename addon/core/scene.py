@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import CameraError, SettingsError
-from .reference import _check_table, _Trilinear, clip_rays, shade_samples
+from .errors import CameraError
+from .reference import _check_table, _Trilinear, ray_steps, shade_samples
 from .settings import RenderSettings
 from .transfer import TransferFunction
 
@@ -98,15 +98,9 @@ def _samples(item: SceneItem, camera, settings: RenderSettings):
     spacing = np.asarray(volume.spacing, dtype=np.float64)
     origin = np.asarray(volume.origin, dtype=np.float64)
     h = volume.min_spacing
-    dt = settings.step * h
     o, d = (a.reshape(-1, 3) for a in basis.rays())
-    t0, t1 = clip_rays(o, d, volume.box_min, volume.box_max)
-    with np.errstate(invalid="ignore"):
-        n = np.where(t1 > t0, np.maximum(0.0, np.ceil((t1 - t0) / dt - 0.5)), 0.0).astype(np.int64)
+    t0, n, dt = ray_steps(o, d, volume, settings)
     max_n = int(n.max(initial=0))
-    if max_n > settings.max_steps:
-        raise SettingsError(f"a ray needs {max_n} samples of '{volume.name}', more than max_steps = "
-                            f"{settings.max_steps}; increase the step")
     rays = len(o)
     t_world = np.full((rays, max_n), np.inf)
     weight = np.zeros((rays, max_n, 3))

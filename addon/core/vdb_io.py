@@ -305,14 +305,19 @@ def _load(path: str, entry: dict, entries: list[dict]):
         ) from None
 
 
-def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name, load_s, method):
-    """The chosen grid as a :class:`SparseVolume` (see :func:`read_vdb`)."""
-    label = f"grid '{entry['name']}' of {path}"
+def _active_box(found, label: str) -> tuple[int, tuple, tuple, tuple[int, int, int]]:
+    """The grid's active voxel count, its active box's index corners and the box's size ``(x, y, z)``."""
     active = int(found.activeVoxelCount())
     if active == 0:
         raise ReaderError(f"{label} has no active voxels; there is nothing to show")
     lo, hi = (tuple(int(v) for v in corner) for corner in found.evalActiveVoxelBoundingBox())
-    dims = tuple(h - low + 1 for low, h in zip(lo, hi))
+    return active, lo, hi, tuple(h - low + 1 for low, h in zip(lo, hi))
+
+
+def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transform_note, name, load_s, method):
+    """The chosen grid as a :class:`SparseVolume` (see :func:`read_vdb`)."""
+    label = f"grid '{entry['name']}' of {path}"
+    active, lo, hi, dims = _active_box(found, label)
     if max(dims) > MAX_EDGE or min(dims) < 1:
         raise ReaderError(f"{label} has an active box of {dims} voxels; the file is damaged")
     t0 = time.perf_counter()
@@ -503,11 +508,7 @@ def _densify(path: str, entry: dict, found) -> tuple[np.ndarray, tuple, tuple]:
     damaged tree looks just like that (one test file grew a 866-million-voxel box).
     """
     label = f"grid '{entry['name']}' of {path}"
-    active = int(found.activeVoxelCount())
-    if active == 0:
-        raise ReaderError(f"{label} has no active voxels; there is nothing to show")
-    lo, hi = (tuple(int(v) for v in corner) for corner in found.evalActiveVoxelBoundingBox())
-    dims = tuple(h - low + 1 for low, h in zip(lo, hi))
+    active, lo, hi, dims = _active_box(found, label)
     check_voxels(dims[::-1], f"the active box of {label}")
     box = dims[0] * dims[1] * dims[2]
     if box > _SPARSE_BOX and box > _SPARSE_RATIO * active:
