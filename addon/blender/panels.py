@@ -162,6 +162,8 @@ class VOLRAY_PT_results(bpy.types.Panel):
                 facts.append(f"{volume.shape} {volume.layout}")
             if facts:
                 head.label(text=", ".join(facts))
+            if volume is not None and volume.transfer:
+                head.label(text=f"Transfer: {volume.transfer}")
             for index, run in runs:
                 row_col = box.column(align=True)
                 top = row_col.row(align=True)
