@@ -62,12 +62,6 @@ class VolraySettings(bpy.types.PropertyGroup):
     ramp: PointerProperty(type=bpy.types.Texture, name="Colour Ramp",
                           description="Texture whose colour ramp is the transfer function when Transfer Function "
                                       "is Colour Ramp (made by 'Ramp from Preset')")
-    ramp_space: EnumProperty(name="Ramp Span", items=RAMP_SPACE_ITEMS, default="NORMALIZED",
-                             description="What the ramp's 0..1 positions stand for")
-    ramp_window_min: FloatProperty(name="Window Min", default=-1000.0,
-                                   description="Data value at ramp position 0 (Data Window)")
-    ramp_window_max: FloatProperty(name="Window Max", default=3000.0,
-                                   description="Data value at ramp position 1 (Data Window)")
     width: IntProperty(name="Width", default=256, min=1, max=4096, description="Image width in pixels")
     height: IntProperty(name="Height", default=256, min=1, max=4096, description="Image height in pixels")
     step: FloatProperty(name="Step", default=0.5, min=1 / 64, max=8.0, precision=3,
@@ -100,6 +94,19 @@ class VolraySettings(bpy.types.PropertyGroup):
                                 description="How volumes are held on the device")
 
 
+def _ramp_span_properties() -> dict:
+    """What the ramp's 0..1 spans: the same three settings on the scene and on each volume object."""
+    return {
+        "ramp_space": EnumProperty(name="Ramp Span", items=RAMP_SPACE_ITEMS, default="NORMALIZED",
+                                   description="What the ramp's 0..1 positions stand for"),
+        "ramp_window_min": FloatProperty(name="Window Min", default=-1000.0,
+                                         description="Data value at ramp position 0 (Data Window)"),
+        "ramp_window_max": FloatProperty(name="Window Max", default=3000.0,
+                                         description="Data value at ramp position 1 (Data Window)"),
+    }
+
+
+VolraySettings.__annotations__.update(_ramp_span_properties())
 for _variant in CHOICES:  # one checkbox per variant (and AUTO); BVR and FAST on by default
     VolraySettings.__annotations__[f"use_{_variant.lower()}"] = BoolProperty(
         name=_variant, default=_variant in ("BVR", "FAST"), description=f"Run the {_variant} variant")
@@ -159,13 +166,9 @@ class VolrayObjectSettings(bpy.types.PropertyGroup):
                            description="This volume's transfer function: the scene's, a preset, or its own ramp")
     ramp: PointerProperty(type=bpy.types.Texture, name="Colour Ramp",
                           description="Texture whose colour ramp is this volume's transfer function")
-    ramp_space: EnumProperty(name="Ramp Span", items=RAMP_SPACE_ITEMS, default="NORMALIZED",
-                             description="What the ramp's 0..1 positions stand for")
-    ramp_window_min: FloatProperty(name="Window Min", default=-1000.0,
-                                   description="Data value at ramp position 0 (Data Window)")
-    ramp_window_max: FloatProperty(name="Window Max", default=3000.0,
-                                   description="Data value at ramp position 1 (Data Window)")
 
+
+VolrayObjectSettings.__annotations__.update(_ramp_span_properties())
 
 CLASSES = (VolraySettings, VolrayRun, VolrayVolumeRow, VolrayResults, VolrayObjectSettings)
 

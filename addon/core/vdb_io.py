@@ -265,15 +265,7 @@ def read_vdb(
     origin = origin_of(lo)
     data = dense.transpose(2, 1, 0)
     info = {
-        "grid": entry["name"],
-        "grid_index": entry["index"],
-        "grid_class": entry["class"],
-        "value_type": entry["type"],
-        "grids_in_file": len(entries),
-        "active_bbox": [list(lo), list(hi)],
-        "active_voxels": int(found.activeVoxelCount()),
-        "background": _plain(found.background),
-        **_converted_from(found),
+        **_grid_info(entry, entries, found, lo, hi, int(found.activeVoxelCount())),
         "original_dtype": str(dense.dtype),
         "original_range": value_range(data),
     }
@@ -303,6 +295,21 @@ def _load(path: str, entry: dict, entries: list[dict]):
         raise ReaderError(
             f"could not read grid '{entry['name']}' of {path} ({describe(exc)}); the file may be damaged"
         ) from None
+
+
+def _grid_info(entry: dict, entries: list, found, lo, hi, active: int) -> dict:
+    """What both layouts' ``info`` say of the grid read: its name, class, type, active box and origin."""
+    return {
+        "grid": entry["name"],
+        "grid_index": entry["index"],
+        "grid_class": entry["class"],
+        "value_type": entry["type"],
+        "grids_in_file": len(entries),
+        "active_bbox": [list(lo), list(hi)],
+        "active_voxels": active,
+        "background": _plain(found.background),
+        **_converted_from(found),
+    }
 
 
 def _active_box(found, label: str) -> tuple[int, tuple, tuple, tuple[int, int, int]]:
@@ -354,15 +361,7 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
     info.update({
         "format": "vdb",
         "path": os.fspath(path),
-        "grid": entry["name"],
-        "grid_index": entry["index"],
-        "grid_class": entry["class"],
-        "value_type": entry["type"],
-        "grids_in_file": len(entries),
-        "active_bbox": [list(lo), list(hi)],
-        "active_voxels": active,
-        "background": _plain(found.background),
-        **_converted_from(found),
+        **_grid_info(entry, entries, found, lo, hi, active),
         "original_dtype": SCALAR_TYPES[entry["type"]].__name__,
         "original_range": original_range,
         "shape_zyx": list(dims[::-1]),

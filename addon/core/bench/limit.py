@@ -15,13 +15,14 @@ trilinear read, ``samples_taken + 6 * samples_shaded``, which can approach 1.
 from __future__ import annotations
 
 import statistics
+from dataclasses import replace
 
 import numpy as np
 
 from ..camera import Camera, box_footprint
 from ..errors import KernelBuildError
 from ..opencl.programs import PROGRAMS
-from ..opencl.renderer import PARAMS_DTYPE, Renderer, choose_storage
+from ..opencl.renderer import Renderer, choose_storage, make_params
 from ..settings import RenderSettings
 from ..transfer import LUT_SIZE
 from ..volume import Volume
@@ -29,23 +30,10 @@ from ..volume import Volume
 
 def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: float, offset: float,
                rect: tuple[int, int, int, int]) -> np.ndarray:
-    """The kernels' ``Params`` for one render, filled as :meth:`Renderer.render` fills them."""
+    """The kernels' ``Params`` for one render, as :meth:`Renderer.render` fills them (no early termination:
+    ``sample_only.cl`` takes every sample; one brick, since it skips none)."""
     basis = camera.basis(settings.width, settings.height)
-    x0, y0, rw, rh = rect
-    p = np.zeros((), dtype=PARAMS_DTYPE)
-    p["eye"][:3], p["eye"][3] = basis.eye, float(basis.orthographic)
-    p["forward"][:3], p["right"][:3], p["up"][:3] = basis.forward, basis.right, basis.up
-    p["box_min"][:3], p["box_max"][:3] = volume.box_min, volume.box_max
-    p["spacing"][:3], p["spacing"][3] = volume.spacing, volume.min_spacing
-    p["origin"][:3], p["origin"][3] = volume.origin, settings.step * volume.min_spacing
-    sh = settings.shading
-    p["shading"] = (sh.ambient, sh.diffuse, sh.specular, sh.shininess)
-    p["misc"] = (sh.gradient_epsilon ** 2, np.inf, scale, offset)
-    p["dims"] = (*volume.shape_xyz, settings.max_steps)
-    p["image"] = (settings.width, settings.height, x0, y0)
-    p["rect"] = (rw, rh, settings.brick, 0)
-    p["bricks"] = (1, 1, 1, 0)
-    return p
+    return make_params(volume, basis, replace(settings, ert_threshold=1.0), scale, offset, rect, brick_dims=(1, 1, 1))
 
 
 def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: RenderSettings,
