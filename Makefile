@@ -8,6 +8,8 @@
 #   make test-heavy the tests marked heavy (docs/robustness.md)
 #   make test-blender  the zip installed in a real Blender binary (Debian's 4.3.2 in a chroot, tools/real_blender.sh):
 #                   the engine from the command line, the Rendered viewport under Xvfb; pictures in out/test-blender
+#   make bench      the benchmark suite into docs/results/ (.venv-bench: VTK, matplotlib; docs/benchmarks.md)
+#   make compare VOLUMES="a.nrrd b.vdb"  Volray against VTK on any volume files, into out/compare/
 #   make lint | demo | clean | distclean
 #
 # Each environment is (re)made only when its requirements files change (a stamp file inside it).
@@ -90,19 +92,39 @@ VENV_BENCH := .venv-bench
 BENCH_OUT ?= docs/results
 BENCH_ARGS ?=
 .PHONY: bench
-$(VENV_BENCH)/.volray-setup: requirements-bench.txt
+$(VENV_BENCH)/.volray-setup: requirements-bench.txt requirements-extension.txt requirements-intel.txt
 	$(call make_venv,$(VENV_BENCH),3.11,requirements-bench.txt)
+
+# VTK's offscreen window needs Mesa's EGL: installed with apt-get when missing and we are root, else said.
+define need_egl
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa'; then \
+    echo "$(1): VTK's offscreen window needs Mesa's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri)"; \
+    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+        apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri || \
+        { apt-get update && apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri; }; \
+    else echo "$(1): install them (as root) or VTK will fail"; fi; \
+fi
+endef
 
 bench:
 	@start=$$(date +%s); set -e; \
 	$(MAKE) --no-print-directory setup $(VENV_BENCH)/.volray-setup; \
-	if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa'; then \
-	    echo "bench: VTK's offscreen window needs Mesa's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri)"; \
-	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	        apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri || \
-	        { apt-get update && apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri; }; \
-	    else echo "bench: install them (as root) or the vtk part will fail"; fi; \
-	fi; \
-	$(PY) samples/bench.py --skip vtk,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
-	$(VENV_BENCH)/bin/python samples/bench.py --only vtk,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
+	$(call need_egl,bench); \
+	$(PY) samples/bench.py --skip vtk,drivers,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
+	$(VENV_BENCH)/bin/python samples/bench.py --only vtk,drivers,report --out $(BENCH_OUT) --started $$start $(BENCH_ARGS); \
 	echo "bench: wrote $(BENCH_OUT)/ in $$(( $$(date +%s) - start )) s"
+
+# make compare VOLUMES="a.nrrd b.nii.gz c.vdb": Volray against VTK on any files the readers read, with the
+# benchmark's matched settings (bench/compare_cli.py, docs/benchmarks.md), into $(COMPARE_OUT)/compare.{json,md}.
+# It runs in .venv-bench; a .vdb is read by .venv's Python (bpy brings OpenVDB) when .venv exists.
+COMPARE_OUT ?= out/compare
+COMPARE_ARGS ?=
+VOLUMES ?=
+.PHONY: compare
+compare:
+	@set -e; \
+	if [ -z "$(strip $(VOLUMES))" ]; then echo 'compare: give the files: make compare VOLUMES="a.nrrd b.nii.gz"' >&2; exit 2; fi; \
+	$(MAKE) --no-print-directory $(VENV_BENCH)/.volray-setup; \
+	$(call need_egl,compare); \
+	$(VENV_BENCH)/bin/python -m bench.compare_cli $(VOLUMES) --out $(COMPARE_OUT) \
+	    $$( [ -x $(PY) ] && echo --reader-python $(PY) ) $(COMPARE_ARGS)

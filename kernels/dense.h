@@ -8,15 +8,17 @@
 #ifndef DENSE_H
 #define DENSE_H
 
-/* Where the voxels are.  index is unused here (the host passes one int). */
+/* Where the voxels are.  index is unused here (the host passes one int); grad is the gradient
+ * volume when GRADIENT_VOLUME (one unused element otherwise). */
 typedef struct {
     __global const VOXEL_T *vol;
     __global const int *index;
+    __global const GRAD_T *grad;
 } Grid;
 
-VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index)
+VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index, __global const GRAD_T *grad)
 {
-    Grid g = {vol, index};
+    Grid g = {vol, index, grad};
     return g;
 }
 
@@ -30,33 +32,121 @@ VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
     return r.v;
 }
 
-/* Clamp-to-edge trilinear read of a packet of points (see sample_at). */
-VR_INLINE vf sample_packet(Grid *G, const Params *P, vf x, vf y, vf z)
+/* The cell of a clamp-to-edge trilinear read (see sample_at): the index of its lower corner,
+ * the strides to the other corners (0 at the box's last voxel) and the weights. */
+typedef struct { vi b, sx, sy, sz; vf wx, wy, wz; } Cell;
+
+VR_INLINE Cell cell_packet(const Params *P, vf x, vf y, vf z)
 {
-    __global const VOXEL_T *vol = G->vol;
     int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
     x = vmin(vmax(x, F0), (vf)(nx - 1));
     y = vmin(vmax(y, F0), (vf)(ny - 1));
     z = vmin(vmax(z, F0), (vf)(nz - 1));
     vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    vf wx = x - TO_VF(ix), wy = y - TO_VF(iy), wz = z - TO_VF(iz);
-    vi sx = ix + 1 < nx ? V1 : V0;
-    vi sy = iy + 1 < ny ? (vi)(nx) : V0;
-    vi sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
-    vi b = (iz * ny + iy) * nx + ix;
-    vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + sx);
-    vf c010 = gather(vol, P, b + sy), c110 = gather(vol, P, b + sy + sx);
-    vf c001 = gather(vol, P, b + sz), c101 = gather(vol, P, b + sz + sx);
-    vf c011 = gather(vol, P, b + sz + sy), c111 = gather(vol, P, b + sz + sy + sx);
-    vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
-    vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
-    vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
-    return FINISH_UNIT(c0 + (c1 - c0) * wz, P);
+    Cell c;
+    c.wx = x - TO_VF(ix); c.wy = y - TO_VF(iy); c.wz = z - TO_VF(iz);
+    c.sx = ix + 1 < nx ? V1 : V0;
+    c.sy = iy + 1 < ny ? (vi)(nx) : V0;
+    c.sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
+    c.b = (iz * ny + iy) * nx + ix;
+    return c;
 }
 
-/* Brick of every lane's point (bricks cover [bB - 1/2, (b+1)B - 1/2)), and whether it is
- * visible: visible[] holds one flag per brick, from its range padded by one voxel each side.
- * Truncation is floor here: a negative quotient above -1 clamps to brick 0 anyway. */
+/* Trilinear blend of eight corner values (x first, then y, then z: sample_at's order). */
+VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c011, vf c111, const Cell *q)
+{
+    vf c00 = c000 + (c100 - c000) * q->wx, c10 = c010 + (c110 - c010) * q->wx;
+    vf c01 = c001 + (c101 - c001) * q->wx, c11 = c011 + (c111 - c011) * q->wx;
+    vf c0 = c00 + (c10 - c00) * q->wy, c1 = c01 + (c11 - c01) * q->wy;
+    return c0 + (c1 - c0) * q->wz;
+}
+
+/* Clamp-to-edge trilinear read of a packet of points (see sample_at). */
+VR_INLINE vf sample_packet(Grid *G, const Params *P, vf x, vf y, vf z)
+{
+    __global const VOXEL_T *vol = G->vol;
+    Cell q = cell_packet(P, x, y, z);
+    vi b = q.b;
+    vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + q.sx);
+    vf c010 = gather(vol, P, b + q.sy), c110 = gather(vol, P, b + q.sy + q.sx);
+    vf c001 = gather(vol, P, b + q.sz), c101 = gather(vol, P, b + q.sz + q.sx);
+    vf c011 = gather(vol, P, b + q.sz + q.sy), c111 = gather(vol, P, b + q.sz + q.sy + q.sx);
+    return FINISH_UNIT(trilerp(c000, c100, c010, c110, c001, c101, c011, c111, &q), P);
+}
+
+#if GRADIENT_VOLUME
+/* One corner of the gradient volume per lane, as three vectors of floats.  Only the loads go lane
+ * by lane; unpacking and conversion run on whole vectors (per lane they cost more than the loads). */
+typedef struct { vf x, y, z; } Vec3;
+
+VR_INLINE Vec3 gather_gradient(__global const GRAD_T *grad, vi index)
+{
+    uvi i;
+    i.v = index;
+#if GRAD_PACKED   /* three signed 10-bit fields, x lowest: shift each to the top, then back with its sign */
+    uvi w;
+    for (int l = 0; l < LANES; ++l) w.a[l] = (int)grad[i.a[l]];
+    Vec3 r = {TO_VF((w.v << 22) >> 22), TO_VF((w.v << 12) >> 22), TO_VF((w.v << 2) >> 22)};
+#elif GRAD_INT
+    uvi gx, gy, gz;
+    for (int l = 0; l < LANES; ++l) {
+        GRAD_T g = grad[i.a[l]];
+        gx.a[l] = g.x; gy.a[l] = g.y; gz.a[l] = g.z;
+    }
+    Vec3 r = {TO_VF(gx.v), TO_VF(gy.v), TO_VF(gz.v)};
+#else
+    uvf gx, gy, gz;
+    for (int l = 0; l < LANES; ++l) {
+        GRAD_T g = grad[i.a[l]];
+        gx.a[l] = g.x; gy.a[l] = g.y; gz.a[l] = g.z;
+    }
+    Vec3 r = {gx.v, gy.v, gz.v};
+#endif
+    return r;
+}
+
+/* How much of the voxel-centre difference the six reads see at a point outside the outer voxel
+ * centres (index coordinate a in [-1/2, 0) or (n - 1, n - 1/2]): there the read at a - 1 (or a + 1)
+ * is clamped to the face, so the difference is (a + 1) (or n - a) times the face voxel's. */
+VR_INLINE vf border_share(vf a, int n)
+{
+    return vmax(vmin(vmin(a + 1.0f, (vf)(n) - a), (vf)(1.0f)), F0);
+}
+#endif
+
+/* Gradient per smallest voxel by central differences (docs/model.md, "Shading").  With a gradient
+ * volume it is one trilinear read of the voxels' own central differences: trilinear interpolation
+ * commutes with a shift by one voxel, so inside the box this is the six reads' gradient exactly (to
+ * float rounding), and border_share restores their clamp in the outer half voxel. */
+VR_INLINE void gradient_packet(Grid *G, const Params *P, vf x, vf y, vf z, vf *gx, vf *gy, vf *gz)
+{
+#if GRADIENT_VOLUME
+    __global const GRAD_T *g = G->grad;
+    Cell q = cell_packet(P, x, y, z);
+    vi b = q.b;
+    Vec3 c000 = gather_gradient(g, b), c100 = gather_gradient(g, b + q.sx);
+    Vec3 c010 = gather_gradient(g, b + q.sy), c110 = gather_gradient(g, b + q.sy + q.sx);
+    Vec3 c001 = gather_gradient(g, b + q.sz), c101 = gather_gradient(g, b + q.sz + q.sx);
+    Vec3 c011 = gather_gradient(g, b + q.sz + q.sy), c111 = gather_gradient(g, b + q.sz + q.sy + q.sx);
+    *gx = trilerp(c000.x, c100.x, c010.x, c110.x, c001.x, c101.x, c011.x, c111.x, &q)
+          * (border_share(x, P->dims.x) * P->grad.x);
+    *gy = trilerp(c000.y, c100.y, c010.y, c110.y, c001.y, c101.y, c011.y, c111.y, &q)
+          * (border_share(y, P->dims.y) * P->grad.y);
+    *gz = trilerp(c000.z, c100.z, c010.z, c110.z, c001.z, c101.z, c011.z, c111.z, &q)
+          * (border_share(z, P->dims.z) * P->grad.z);
+#else
+    *gx = (sample_packet(G, P, x + 1.0f, y, z) - sample_packet(G, P, x - 1.0f, y, z)) * P->grad.x;
+    *gy = (sample_packet(G, P, x, y + 1.0f, z) - sample_packet(G, P, x, y - 1.0f, z)) * P->grad.y;
+    *gz = (sample_packet(G, P, x, y, z + 1.0f) - sample_packet(G, P, x, y, z - 1.0f)) * P->grad.z;
+#endif
+}
+
+/* Region of every lane's point and whether it is visible, coarse level first.  Bricks cover
+ * [bB - 1/2, (b+1)B - 1/2): visible[] holds one flag per brick (from its range padded by one voxel
+ * each side), then one per macrocell of M^3 bricks (M = 1 << bricks.w; visible when any of its
+ * bricks is).  A point in an invisible macrocell gets the whole macrocell, so empty space is left
+ * a macrocell at a time; otherwise its brick.  Truncation is floor here: a negative quotient above
+ * -1 clamps to brick 0 anyway. */
 VR_INLINE vi region_packet(Grid *G, const Params *P, __global const uchar *visible, vf x, vf y, vf z,
                            Region *r)
 {
@@ -66,14 +156,23 @@ VR_INLINE vi region_packet(Grid *G, const Params *P, __global const uchar *visib
     vi bx = qx < 0 ? V0 : (qx > P->bricks.x - 1 ? (vi)(P->bricks.x - 1) : qx);
     vi by = qy < 0 ? V0 : (qy > P->bricks.y - 1 ? (vi)(P->bricks.y - 1) : qy);
     vi bz = qz < 0 ? V0 : (qz > P->bricks.z - 1 ? (vi)(P->bricks.z - 1) : qz);
-    r->x = TO_VF(bx) * size - 0.5f;
-    r->y = TO_VF(by) * size - 0.5f;
-    r->z = TO_VF(bz) * size - 0.5f;
-    r->size = (vf)(size);
-    uvi b;
+    int shift = P->bricks.w, m = 1 << shift;
+    int mx = (P->bricks.x + m - 1) >> shift, my = (P->bricks.y + m - 1) >> shift;
+    uvi b, c;
     b.v = (bz * P->bricks.y + by) * P->bricks.x + bx;
-    uvi seen;
-    for (int l = 0; l < LANES; ++l) seen.a[l] = visible[b.a[l]];
+    c.v = P->bricks.x * P->bricks.y * P->bricks.z + (((bz >> shift) * my + (by >> shift)) * mx + (bx >> shift));
+    uvi seen, coarse;
+    for (int l = 0; l < LANES; ++l) {
+        coarse.a[l] = visible[c.a[l]];
+        seen.a[l] = coarse.a[l] ? visible[b.a[l]] : 0;
+    }
+    vi whole = MASK(coarse.v == 0);
+    vi mask = whole ? (vi)(~(m - 1)) : (vi)(~0);
+    float msize = size * (float)m;
+    r->x = TO_VF(bx & mask) * size - 0.5f;
+    r->y = TO_VF(by & mask) * size - 0.5f;
+    r->z = TO_VF(bz & mask) * size - 0.5f;
+    r->size = whole ? (vf)(msize) : (vf)(size);
     return seen.v;
 }
 

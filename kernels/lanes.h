@@ -73,6 +73,7 @@ VR_INLINE vf vmax(vf a, vf b) { return a > b ? a : b; }
  * is padded with empty rays so the last packet of a row needs no special case. */
 typedef struct {
     vf ox, oy, oz, dx, dy, dz;  /* index coordinates: p(t) = o + t d */
+    vf ix, iy, iz;              /* 1 / d (empty space skipping's exits; unused where d is 0) */
     vf lx, ly, lz;              /* headlight (towards the eye), world space */
     vf t0;
     vi n;
@@ -94,7 +95,7 @@ VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
         t0.a[l] = t;
         n.a[l] = gx + l < P->rect.x ? count : 0;
     }
-    Packet k = {ox.v, oy.v, oz.v, dx.v, dy.v, dz.v, lx.v, ly.v, lz.v, t0.v, n.v};
+    Packet k = {ox.v, oy.v, oz.v, dx.v, dy.v, dz.v, 1.0f / dx.v, 1.0f / dy.v, 1.0f / dz.v, lx.v, ly.v, lz.v, t0.v, n.v};
     return k;
 }
 
@@ -110,22 +111,30 @@ typedef struct { vf x, y, z, size; } Region;
 #include "dense.h"
 #endif
 
-/* Next sample index of every lane in mask m past its region (see skip_region). */
-VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i, vi m)
+/* Exit distance of one axis of each lane's region (inf when the ray is parallel to it), as
+ * region_exit, with the division replaced by the packet's inverse direction: a few ulps, far inside
+ * the thousandth of a step that skip_region gives back. */
+VR_INLINE vf region_exit_packet(vf o, vf d, vf inv, vf lo, vf size)
 {
-    uvi ui, out;
-    uvf ox, oy, oz, dx, dy, dz, t0, lx, ly, lz, size;
-    ui.v = i;
-    ox.v = k->ox; oy.v = k->oy; oz.v = k->oz; dx.v = k->dx; dy.v = k->dy; dz.v = k->dz; t0.v = k->t0;
-    lx.v = r->x; ly.v = r->y; lz.v = r->z; size.v = r->size;
-    for (int l = 0; l < LANES; ++l) {
-        out.a[l] = skip_region(P, (float3)(lx.a[l], ly.a[l], lz.a[l]), size.a[l],
-                               (float3)(ox.a[l], oy.a[l], oz.a[l]), (float3)(dx.a[l], dy.a[l], dz.a[l]),
-                               t0.a[l], ui.a[l]);
-    }
-    return m ? out.v : i;
+    vf face = d > 0.0f ? lo + size : lo;
+    return d == 0.0f ? (vf)(INFINITY) : (face - o) * inv;
 }
 
+/* Next sample index of every lane in mask m past its region (see skip_region), on whole vectors:
+ * the jump of empty space skipping costs a handful of vector operations, not a division per lane. */
+VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i, vi m)
+{
+    vf tx = region_exit_packet(k->ox, k->dx, k->ix, r->x, r->size);
+    vf ty = region_exit_packet(k->oy, k->dy, k->iy, r->y, r->size);
+    vf tz = region_exit_packet(k->oz, k->dz, k->iz, r->z, r->size);
+    vf t = vmin(tx, vmin(ty, tz));
+    vf steps = (t - k->t0) / P->origin.w - 0.5f - 1e-3f;
+    steps = vmin(steps, (vf)((float)P->dims.w));   /* past the last sample anyway; keeps the int exact */
+    vi next = TO_VI(steps);
+    next = TO_VF(next) < steps ? next + 1 : next;  /* ceil; negative values never exceed i + 1 */
+    next = next > i + 1 ? next : i + 1;
+    return m ? next : i;
+}
 
 /* A classified packet: colour and optical depth per lane (zero for NaN). */
 typedef struct { vf r, g, b, tau; } Colour;
@@ -145,21 +154,33 @@ VR_INLINE Colour classify_packet(__global const float4 *lut, vf s)
 /* Shading weight (premultiplied lit colour, opacity) of every lane (see shade). */
 typedef struct { vf r, g, b, a; } Weight;
 
+/* The specular term's power: by squaring when the host found an integer exponent (the default
+ * 32 is five squarings), which costs a few multiplies where PoCL's pow is an out-of-line call. */
+VR_INLINE vf shine(vf c, float shininess)
+{
+#if SHININESS_INT > 0
+    vf r = (vf)(1.0f), b = c;
+    for (int e = SHININESS_INT; e; e >>= 1) {   /* a constant trip count: unrolled */
+        if (e & 1) r *= b;
+        b *= b;
+    }
+    return r;
+#else
+    return pow(c, (vf)(shininess));
+#endif
+}
+
 VR_INLINE Weight shade_packet(Grid *G, const Params *P, vf x, vf y, vf z, Colour c, const Packet *k)
 {
-    vf gx = (sample_packet(G, P, x + 1.0f, y, z) - sample_packet(G, P, x - 1.0f, y, z))
-            * (P->spacing.w / (2.0f * P->spacing.x));
-    vf gy = (sample_packet(G, P, x, y + 1.0f, z) - sample_packet(G, P, x, y - 1.0f, z))
-            * (P->spacing.w / (2.0f * P->spacing.y));
-    vf gz = (sample_packet(G, P, x, y, z + 1.0f) - sample_packet(G, P, x, y, z - 1.0f))
-            * (P->spacing.w / (2.0f * P->spacing.z));
+    vf gx, gy, gz;
+    gradient_packet(G, P, x, y, z, &gx, &gy, &gz);   /* per smallest voxel (dense.h, sparse.h) */
     vf g2 = gx * gx + gy * gy + gz * gz;
     vi bad = g2 != g2;                         /* a NaN neighbour: no normal */
     g2 = bad ? F0 : g2;
     vf gl = bad ? F0 : gx * k->lx + gy * k->ly + gz * k->lz;
     vf cosine = g2 > 0.0f ? (gl < 0.0f ? -gl : gl) / sqrt(g2 > 0.0f ? g2 : (vf)(1.0f)) : F0;
     float4 s = P->shading;
-    vf spec = s.z * pow(cosine, (vf)(s.w));
+    vf spec = s.z * shine(cosine, s.w);
     vf diffuse = s.x + s.y * cosine;
     vf m = g2 / (g2 + P->misc.x);              /* no normal in flat regions: fade lighting in */
     vf alpha = -expm1(-c.tau);
@@ -179,14 +200,16 @@ VR_INLINE AccumP accum_packet(void)
     return a;
 }
 
-/* Front to back on the lanes in mask m (see composite); the others are untouched. */
+/* Front to back on the lanes in mask m (see composite); the others are untouched.  The
+ * transmittance is always exp(-depth); it is recomputed only when some lane's depth grew, so
+ * transparent samples (most of them, where TVS pays) cost no exp, and the image is unchanged. */
 VR_INLINE void composite_packet(AccumP *a, Weight w, vf tau, vi m)
 {
     a->r = m ? a->r + a->trans * w.r : a->r;
     a->g = m ? a->g + a->trans * w.g : a->g;
     a->b = m ? a->b + a->trans * w.b : a->b;
     a->depth = m ? a->depth + tau : a->depth;
-    a->trans = exp(-a->depth);
+    if (any_lane(m & MASK(tau > 0.0f))) a->trans = exp(-a->depth);
 }
 
 VR_INLINE Weight no_weight(void)
@@ -228,7 +251,7 @@ VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4
 #define PACKET_PROLOGUE                                                        \
     const Params PP = P_in;                                                    \
     const Params *P = &PP;                                                     \
-    Grid GG = grid_init(vol, index);                                           \
+    Grid GG = grid_init(vol, index, grad);                                     \
     Grid *G = &GG;                                                             \
     int gx = get_global_id(0) * LANES, gy = get_global_id(1);                  \
     if (gx >= P->rect.x || gy >= P->rect.y) return;                            \

@@ -30,7 +30,7 @@ __kernel void render_scene(__global const VOXEL_T *vol, __global const int *inde
     for (int v = 0; v < count; ++v) {
         PV[v] = volumes[v];
         K[v] = cast_packet(&PV[v], gx, gy);
-        G[v] = grid_init(vol, index + PV[v].bricks.x);
+        G[v] = grid_init(vol, index + PV[v].bricks.x, (__global const GRAD_T *)0);  /* six-read gradients */
         I[v] = 0;
     }
     AccumP acc = accum_packet();

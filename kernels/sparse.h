@@ -17,7 +17,8 @@ typedef struct {
     __global const int *index;    /* top table, then blocks */
 } Grid;
 
-VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index)
+/* grad is unused: the atlas has no gradient volume (its one-sided apron holds no -1 neighbours). */
+VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index, __global const GRAD_T *grad)
 {
     Grid g = {vol, index};
     return g;
@@ -80,6 +81,14 @@ VR_INLINE vf sample_packet(const Grid *G, const Params *P, vf x, vf y, vf z)
     vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
     vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
     return FINISH_UNIT(c0 + (c1 - c0) * wz, P);
+}
+
+/* Gradient per smallest voxel by central differences: six trilinear reads (docs/model.md, "Shading"). */
+VR_INLINE void gradient_packet(const Grid *G, const Params *P, vf x, vf y, vf z, vf *gx, vf *gy, vf *gz)
+{
+    *gx = (sample_packet(G, P, x + 1.0f, y, z) - sample_packet(G, P, x - 1.0f, y, z)) * P->grad.x;
+    *gy = (sample_packet(G, P, x, y + 1.0f, z) - sample_packet(G, P, x, y - 1.0f, z)) * P->grad.y;
+    *gz = (sample_packet(G, P, x, y, z + 1.0f) - sample_packet(G, P, x, y, z - 1.0f)) * P->grad.z;
 }
 
 /* The region of every lane's point for empty space skipping, and whether it is visible.

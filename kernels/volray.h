@@ -12,6 +12,11 @@
  *   -DTVS_TEST_VALUE=0|1                1: the thesis's literal `sample > 0` test
  *   -DLANES=1|4|8                       rays per work-item (lanes.h)
  *   -DLAYOUT_SPARSE=0|1                 0: one dense box (dense.h); 1: brick atlas and index (sparse.h)
+ *   -DGRADIENT_VOLUME=0|1               1: shading reads a precomputed gradient volume (dense.h), 0: six reads
+ *   -DGRAD_T=uint|short4|float4         element type of that volume: raw integer differences (packed in
+ *                                       three 10-bit fields: -DGRAD_PACKED=1; short4: -DGRAD_INT=1), or
+ *                                       differences of 0..1 values (float4)
+ *   -DSHININESS_INT=0|n                 n > 0: the specular power is that integer, taken by squaring (no pow)
  */
 /* No fused multiply-adds: a packet and a single ray then round identically,
  * so the 1-lane sequential baseline and the 8-lane parallel build give the
@@ -39,6 +44,21 @@
 #ifndef LAYOUT_SPARSE
 #define LAYOUT_SPARSE 0
 #endif
+#ifndef GRADIENT_VOLUME
+#define GRADIENT_VOLUME 0
+#endif
+#ifndef GRAD_T
+#define GRAD_T float4
+#endif
+#ifndef GRAD_PACKED
+#define GRAD_PACKED 0
+#endif
+#ifndef GRAD_INT
+#define GRAD_INT 0
+#endif
+#ifndef SHININESS_INT
+#define SHININESS_INT 0
+#endif
 
 /* Only float4/int4 members: the host mirrors this with a numpy dtype and no
  * member ever needs padding, on any device. */
@@ -60,6 +80,7 @@ typedef struct {
     int4 bricks;     /* bricks along x, y, z; unused */
     int4 lead;       /* sparse: grid voxels before the box's first voxel along x, y, z; unused */
     int4 cells;      /* sparse: cells along x, y, z; w: entries of the top table (blocks follow) */
+    float4 grad;     /* xyz: gradient-volume units to the shading's gradient per smallest voxel, per axis */
 } Params;
 
 typedef struct {
@@ -265,10 +286,12 @@ VR_INLINE void write_pixel(const Params *P, __global float4 *out, __global int4 
 }
 
 /* vol: the dense box, or the sparse atlas; index: the sparse index (one unused int when dense);
- * visible: per brick (dense) or per slot (sparse). */
+ * visible: per brick (dense) or per slot (sparse); grad: the gradient volume (one unused element
+ * unless GRADIENT_VOLUME). */
 #define KERNEL_ARGS                                                            \
     __global const VOXEL_T *vol, __global const int *index,                    \
     __global const float4 *lut, const Params P_in,                             \
-    __global const uchar *visible, __global float4 *out, __global int4 *counters
+    __global const uchar *visible, __global float4 *out, __global int4 *counters, \
+    __global const GRAD_T *grad
 
 #endif /* VOLRAY_H */

@@ -9,12 +9,14 @@ PARTS (comma-separated; default every part this environment can run):
     sweep    error against run time (steps, ERT thresholds), Marschner-Lobb error split
     scaling  time against volume size, image size and brick occupancy
     limit    trilinear samples/s of kernels/sample_only.cl; each variant as a fraction of it
-    leaveout footprint, compact storage, buffer reuse, transfer-function change
+    leaveout footprint, compact storage, gradient volume, macrocells, buffer reuse, transfer-function change
+    delay    iteration delaying (DELAY) against RBDV at 1, 2, 4 and 8 waiting lanes, every Table 1 volume
     sparse   brick atlas against dense box: a 20-million-voxel smoke grid in 1024^3, a 4096^3 box
     engine   the render engine: F12 at 1920x1080, the viewport's coarse and refined frames at 800x600 (bpy)
     import   256^3 import through volray.import_volume (bpy)
     cycles   Cycles CPU, 16 samples, same volume, size and camera (bpy)
-    vtk      vtkFixedPointVolumeRayCastMapper (only in .venv-bench, which has VTK)
+    vtk      vtkFixedPointVolumeRayCastMapper alternating with Volray in one process (only in .venv-bench)
+    drivers  every variant on every CPU OpenCL driver found (PoCL; Intel's in .venv-bench), 1 and 8 lanes
     report   Markdown tables, plots (matplotlib) and README.md from the JSON files
 
 Each part writes OUT/<part>.json as soon as it is measured; ``report`` reads
@@ -35,14 +37,17 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# First on the path, always: this script is itself named bench.py, and its own folder (samples/)
+# comes first otherwise, so `import bench` would find this file instead of the package bench/.
+if str(ROOT) in sys.path:
+    sys.path.remove(str(ROOT))
+sys.path.insert(0, str(ROOT))
 
-from addon.core.bench import config as cfg
-from addon.core.bench.machine import machine
+from bench import config as cfg
+from bench.machine import machine
 
-ALL = ("table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "engine", "import", "cycles", "vtk",
-       "report")
+ALL = ("table1", "single", "sweep", "scaling", "limit", "leaveout", "delay", "sparse", "engine", "import", "cycles",
+       "vtk", "drivers", "report")
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -98,11 +103,11 @@ def main(argv: list[str]) -> int:
         if part == "single":
             run_single(args, out)
         elif part == "report":
-            from addon.core.bench.report import write_report
+            from bench.report import write_report
 
             write_report(out, started=args.started)
         else:
-            from addon.core.bench import parts
+            from bench import parts
 
             function = {"import": "import_"}.get(part, part.replace("-", "_"))  # `import` is a keyword
             data = getattr(parts, function)(plan, out, args.device)

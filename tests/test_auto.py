@@ -67,6 +67,6 @@ def test_transfer_change_rederives_visibility_not_ranges(renderer):
     assert renderer.visibility_builds == visibility + 1
 
 
-def test_all_means_the_six_kernels_and_auto_joins_when_named():
-    assert parse_variants("all") == ["BVR", "ERT", "ESS", "TVS", "RBDV", "FAST"]
+def test_all_means_every_kernel_and_auto_joins_when_named():
+    assert parse_variants("all") == ["BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST"]
     assert parse_variants("all,auto")[-1] == "AUTO"

@@ -34,18 +34,37 @@ def _run(out: Path, *parts: str) -> subprocess.CompletedProcess:
 def quick_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bench")
     (out / "README.md").write_text("# Results\n\nHand-written method.\n", encoding="utf-8")
-    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "sparse", "engine", "report"]
+    parts = ["table1", "single", "sweep", "scaling", "limit", "leaveout", "delay", "drivers", "sparse", "engine", "report"]
     done = _run(out, *parts)
     assert done.returncode == 0, done.stdout + done.stderr
     return out
 
 
 def test_every_part_writes_json(quick_run: Path):
-    for part in ("table1", "single-worker", "sweep", "scaling", "limit", "leaveout", "sparse", "bench"):
+    for part in ("table1", "single-worker", "sweep", "scaling", "limit", "leaveout", "delay", "drivers", "sparse", "bench"):
         data = json.loads((quick_run / f"{part}.json").read_text())
         assert data, part
     bench = json.loads((quick_run / "bench.json").read_text())
     assert {"table1", "sweep", "limit"} <= set(bench["parts"])
+
+
+def test_delay_part_times_rbdv_and_every_threshold(quick_run: Path):
+    d = json.loads((quick_run / "delay.json").read_text())
+    assert d["thresholds"] and d["rows"]
+    for row in d["rows"]:
+        assert row["rbdv_s"] > 0 and [x["lanes_waiting"] for x in row["delay"]] == d["thresholds"]
+        assert all(x["kernel_s"] > 0 and x["rbdv_over_delay"] > 0 for x in row["delay"])
+    text = (quick_run / "delay.md").read_text()
+    assert "RBDV / DELAY" in text and "Verdict:" in text
+
+
+def test_leaveout_switches_include_the_gradient_volume_and_macrocells(quick_run: Path):
+    d = json.loads((quick_run / "leaveout.json").read_text())
+    for vol in d["switches"]:
+        on = {r["on"]: r for r in vol["gradient_volume"]}
+        assert on[True]["device_bytes"] > on[False]["device_bytes"] and "gradients" in on[True]["storage"]
+        jumps = {r["on"]: r["bricks_skipped"] for r in vol["macrocells"]}
+        assert jumps[True] <= jumps[False]  # fewer jumps, or none to make on --quick's tiny volumes
 
 
 def test_sparse_part_sets_both_layouts_side_by_side(quick_run: Path):
@@ -77,7 +96,7 @@ def test_engine_part_times_f12_and_both_viewport_frames(quick_run: Path):
 def test_table1_comes_from_benchmark(quick_run: Path):
     t1 = json.loads((quick_run / "table1.json").read_text())
     variants = {r["variant"] for r in t1["runs"]}
-    assert variants == {"BVR", "ERT", "ESS", "TVS", "RBDV", "FAST", "AUTO"}
+    assert variants == {"BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST", "AUTO"}
     for row in t1["runs"]:
         assert row["parallel_s"] > 0 and row["sequential_s"] > 0
         assert row["speedup"] == pytest.approx(row["sequential_s"] / row["parallel_s"])
@@ -150,7 +169,11 @@ def test_readme_keeps_hand_written_text(quick_run: Path):
 
 @pytest.mark.skipif(importlib.util.find_spec("vtk") is None, reason="VTK lives in .venv-bench (make bench)")
 def test_vtk_part(tmp_path: Path):
+    """The vtk part is the compare code: VTK and every variant timed in one process, the images compared."""
     done = _run(tmp_path, "vtk")
     assert done.returncode == 0, done.stderr
-    renders = json.loads((tmp_path / "vtk.json").read_text())["renders"]
-    assert renders and all(r["render_s"] > 0 for r in renders)
+    data = json.loads((tmp_path / "vtk.json").read_text())
+    rows = data["rows"]
+    assert rows and all(r["vtk_s"] > 0 and r["best_s"] > 0 and r["image_rmse"] >= 0 for r in rows)
+    assert all(r["variants"]["FAST"]["alternated_with_vtk"] and len(r["vtk_all_s"]) == r["rounds"] for r in rows)
+    assert data["summary"]["geomean_ratio"] > 0 and data["colour_space"].startswith("linear premultiplied")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -113,6 +114,8 @@ def test_zip_contents(linux_zip: Path):
     # The staging tree plants canaries (a .pyc, a dot-folder, a test file): all must stay out.
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc") or "canary" in n]
     assert KERNELS_AT_BUILD and KERNELS_AT_BUILD <= set(names), sorted(KERNELS_AT_BUILD - set(names))
+    assert (ROOT / "bench" / "compare.py").is_file(), "the staging tree copies the checkout's bench/"
+    assert not [n for n in names if n.startswith("bench/") or "/bench/" in n], "the harness stays out of the zip"
     wheels = [n for n in names if n.startswith("wheels/")]
     for py in ("cp311", "cp313"):
         for project in ("pyopencl", "siphash24"):
@@ -122,6 +125,16 @@ def test_zip_contents(linux_zip: Path):
     assert not [w for w in wheels if w.startswith("wheels/numpy-")]
     assert 'platforms = ["linux-x64"]' in generated
     assert linux_zip.stat().st_size < build_extension.MAX_ZIP_MB * 2**20
+
+
+def test_zip_has_no_harness_code(linux_zip: Path):
+    """No benchmark code rides along: nothing of bench/, and no Python file that imports VTK or matplotlib."""
+    with zipfile.ZipFile(linux_zip) as zf:
+        sources = {n: zf.read(n).decode("utf-8", "replace") for n in zf.namelist()
+                   if n.endswith(".py") and not n.startswith("wheels/")}
+    assert "addon/core/benchmark.py" in sources, "the panel's Table 1 benchmark stays in the core"
+    pattern = re.compile(r"^\s*(import|from)\s+(vtk|vtkmodules|matplotlib)\b", re.MULTILINE)
+    assert not [n for n, text in sources.items() if pattern.search(text)]
 
 
 INSTALL_SCRIPT = r"""

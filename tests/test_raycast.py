@@ -1,4 +1,4 @@
-"""The six variants on PoCL: correct against the float64 reference, equal to BVR, and really skipping.
+"""The variants on PoCL: correct against the float64 reference, equal to BVR, and really skipping.
 
 Tolerances (measured on PoCL 3.0 on the CPU, float32 kernels vs the float64
 reference, 40x40 images): BVR's PSNR is above 115 dB and its largest
@@ -59,7 +59,7 @@ def test_bvr_matches_float64_reference(renderer, name, cam):
     assert err["max_abs_error"] < BVR_MAX_ABS, err
 
 
-@pytest.mark.parametrize("variant", ["ESS", "TVS", "RBDV"])
+@pytest.mark.parametrize("variant", ["ESS", "TVS", "RBDV", "DELAY"])
 @pytest.mark.parametrize("name", sorted(STRUCTURED))
 def test_skipping_variants_reproduce_bvr(renderer, name, variant):
     volume = STRUCTURED[name]()
@@ -90,7 +90,7 @@ def test_counters_prove_the_skipping(renderer):
     assert bvr["samples_shaded"] == bvr["samples_taken"] > 0
     assert bvr["bricks_skipped"] == 0 and bvr["rays_terminated"] == 0
     assert counts["TVS"]["samples_shaded"] < counts["TVS"]["samples_taken"] == bvr["samples_taken"]
-    assert counts["RBDV"]["samples_shaded"] == counts["TVS"]["samples_shaded"]
+    assert counts["RBDV"]["samples_shaded"] == counts["TVS"]["samples_shaded"] == counts["DELAY"]["samples_shaded"]
     assert counts["ESS"]["bricks_skipped"] > 0
     assert counts["ESS"]["samples_taken"] < bvr["samples_taken"]
     assert counts["FAST"]["samples_shaded"] < counts["ESS"]["samples_shaded"]

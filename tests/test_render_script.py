@@ -39,7 +39,7 @@ def test_sample_with_reference_and_sequential(tmp_path):
     proc = run("sample:thin_shell:32", "--variants", "all", "--size", "32", "32", "--reference", "--repeats", "1",
                "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
-    results = check_results(tmp_path / "results.json", 1, {"BVR", "ERT", "ESS", "TVS", "RBDV", "FAST"})
+    results = check_results(tmp_path / "results.json", 1, {"BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST"})
     rows = {r["variant"]: r for r in results["runs"]}
     assert rows["BVR"]["psnr_db"] > 100 and rows["BVR"]["speedup"] > 0
     assert rows["ESS"]["bricks_skipped"] > 0

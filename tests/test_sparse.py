@@ -304,10 +304,13 @@ def test_empty_space_is_jumped_a_cell_at_a_time(renderer):
     assert bricks.stored_bricks <= 2 * 2 * 2 * 2 * 2 and (bricks.top < 0).sum() > 0
     camera = Camera.orbit_volume(dense, 30.0, 20.0)
     a = renderer.render(bricks, TF, camera, SETTINGS, "ESS")
-    b = renderer.render(dense, TF, camera, SETTINGS, "ESS")
-    assert np.abs(a.image - b.image).max() <= PARITY
-    # dense ESS steps through every 8^3 brick of empty space; the sparse layout jumps whole 128^3 cells
+    b = Renderer(renderer.device, macrocells=False).render(dense, TF, camera, SETTINGS, "ESS")
+    c = renderer.render(dense, TF, camera, SETTINGS, "ESS")
+    assert np.abs(a.image - b.image).max() <= PARITY and np.abs(c.image - b.image).max() <= PARITY
+    # dense ESS on bricks alone steps through every 8^3 brick of empty space, with macrocells through 32^3
+    # blocks of them; the sparse layout jumps whole 128^3 cells
     assert a.counters["bricks_skipped"] * 4 < b.counters["bricks_skipped"]
+    assert a.counters["bricks_skipped"] < c.counters["bricks_skipped"] < b.counters["bricks_skipped"]
 
 
 def test_a_4096_box_renders_from_a_few_bricks(renderer, tmp_path):

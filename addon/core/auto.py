@@ -5,8 +5,8 @@ measures three things, all cheap next to a render, and records them with its
 reasons in the results:
 
 * **occupancy**: the fraction of bricks *in view* (inside the camera's
-  frustum) that are visible under the transfer function, for bricks of 8 and
-  16 voxels.  Few visible bricks means empty space skipping pays.
+  frustum) that are visible under the transfer function, for bricks of 4, 8
+  and 16 voxels.  Few visible bricks means empty space skipping pays.
 * **transparent fraction**: the fraction of finite voxels whose value
   classifies to zero opacity.  Many transparent samples inside visible bricks
   means transparent voxel skipping pays.
@@ -15,9 +15,11 @@ reasons in the results:
 
 Rules: if any skipping can pay (occupancy below 95% or more than 5%
 transparent voxels) AUTO renders FAST (ERT + ESS + RBDV), else ERT, which has
-no per-sample brick lookup or branch to pay for.  It takes 16-voxel bricks
-when they keep the occupancy within 1 point of 8-voxel bricks (half the
-jumps for the same skipping), else 8.  ERT uses the user's threshold,
+no per-sample brick lookup or branch to pay for.  It takes the coarsest
+bricks whose occupancy stays within 1 point of 4-voxel bricks' (fewer jumps
+for the same skipping), else 4: with macrocells of 4^3 bricks over them
+(kernels/dense.h) the jumps through empty space stay long, and fine bricks
+leave fewer transparent samples to take inside visible bricks.  ERT uses the user's threshold,
 so AUTO's image is within ERT's bound of BVR's.
 
 Before that, with the settings' layout ``"auto"``, AUTO picks the device layout
@@ -42,7 +44,7 @@ OCCUPANCY_LIMIT = 0.95
 TRANSPARENT_LIMIT = 0.05
 #: Coarse bricks are taken while their occupancy is within this of the fine ones'.
 COARSE_SLACK = 0.01
-BRICK_CHOICES = (8, 16)
+BRICK_CHOICES = (4, 8, 16)
 #: The sparse layout is taken below this fraction of stored bricks ...
 SPARSE_OCCUPANCY = 0.25
 #: ... in boxes of at least this many voxels (about 320^3); smaller boxes render faster dense.
@@ -169,7 +171,7 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
     measured["transparent_fraction"] = transparent
     measured["mean_opacity"] = opacity
     reasons = []
-    occ8, occ16 = measured["occupancy_8"], measured["occupancy_16"]
+    occ4, occ8, occ16 = measured["occupancy_4"], measured["occupancy_8"], measured["occupancy_16"]
     if occ8 < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
         variant = "FAST"
         if occ8 < OCCUPANCY_LIMIT:
@@ -180,11 +182,12 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
         variant = "ERT"
         reasons.append(f"{occ8:.0%} of the bricks in view are visible and {transparent:.0%} of the voxels "
                        "transparent: nothing to skip, so no brick lookups or branches")
-    # Measured on the abdomen CT (docs/results): 16-voxel bricks at 72% occupancy against 57% with 8 cost
-    # 1.4x, so coarse bricks are taken only when they skip practically as much.
-    brick = 16 if occ16 <= occ8 + COARSE_SLACK else 8
+    # Measured (PoCL, 2-core Xeon, FAST, 512^2, macrocells on): 4-voxel bricks 0.062 s against 0.074 s with 8
+    # and 0.089 s with 16 on the engine CT, 0.389 / 0.400 / 0.418 s on the abdomen CT.  Coarse bricks are
+    # taken only when they skip practically as much.
+    brick = 16 if occ16 <= occ4 + COARSE_SLACK else 8 if occ8 <= occ4 + COARSE_SLACK else 4
     if variant == "FAST":
-        reasons.append(f"bricks of {brick}: occupancy {occ16:.0%} with 16 against {occ8:.0%} with 8")
+        reasons.append(f"bricks of {brick}: occupancy {occ4:.0%} with 4, {occ8:.0%} with 8, {occ16:.0%} with 16")
     reasons.append(f"early termination on: mean opacity per step {opacity:.3f} of the non-transparent voxels")
     return AutoChoice(variant=variant, brick=brick, measured=measured, reasons=reasons)
 

@@ -162,3 +162,27 @@ def visible_bricks(ranges: np.ndarray, table: np.ndarray, exact: bool = False,
         i1 = np.where(point, upper, i1)
     visible = (positive[i1 + 1] - positive[i0]) > 0
     return np.where(empty, 0, visible).astype(np.uint8)
+
+
+def macrocell_visible(visible: np.ndarray, factor: int) -> np.ndarray:
+    """Visibility of macrocells, blocks of ``factor``^3 bricks: visible when any of its bricks is.
+
+    Parameters
+    ----------
+    visible : numpy.ndarray
+        Per-brick flags, shape ``(bz, by, bx)``.
+    factor : int
+        Bricks per macrocell edge; the last macrocell of an axis may hold fewer.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``uint8`` flags of shape ``ceil(brick dims / factor)``, the coarse level the kernels test
+        first so a ray leaves empty space a macrocell at a time (``kernels/dense.h``).
+    """
+    dims = visible.shape
+    padded_dims = tuple(-(-n // factor) * factor for n in dims)
+    padded = np.zeros(padded_dims, np.uint8)
+    padded[:dims[0], :dims[1], :dims[2]] = visible
+    m = [n // factor for n in padded_dims]
+    return padded.reshape(m[0], factor, m[1], factor, m[2], factor).max(axis=(1, 3, 5))

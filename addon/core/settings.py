@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, replace
 
 from .errors import SettingsError
 
-#: The thesis's variants, plus FAST (ERT + ESS + RBDV), in table order: one kernel each.
-VARIANTS: tuple[str, ...] = ("BVR", "ERT", "ESS", "TVS", "RBDV", "FAST")
+#: The thesis's variants, DELAY (RBDV with iteration delaying, its future work) and FAST
+#: (ERT + ESS + RBDV), in table order: one kernel each.
+VARIANTS: tuple[str, ...] = ("BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST")
 
 #: Picks one of VARIANTS and its brick size from what it measures of the scene (see auto.py).
 AUTO = "AUTO"
@@ -126,7 +127,7 @@ def check_variant(name: str) -> str:
 def parse_variants(spec: str | list[str] | tuple[str, ...]) -> list[str]:
     """Variants from ``'all'``, ``'BVR,ERT'`` or a list, de-duplicated in table order.
 
-    ``all`` means the six kernels; AUTO joins only when named.
+    ``all`` means every kernel (:data:`VARIANTS`); AUTO joins only when named.
     """
     parts = [spec] if isinstance(spec, str) else list(spec)
     items = [item for part in parts for item in str(part).replace(",", " ").split()]

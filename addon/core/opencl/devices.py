@@ -2,16 +2,24 @@
 
 pyopencl is imported inside the functions, so the core imports where OpenCL is
 missing and the Blender layer can report that as one clear message.
+
+Where several CPU drivers are installed (PoCL and Intel's runtime, :mod:`.intel_cpu`), the
+default CPU device and the rays per work-item (lanes) follow what ``bench/drivers.py`` measured,
+kept in ``cpu_drivers.json`` beside this file with the numbers that decided them.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
 
 from ..errors import DeviceError
+from . import intel_cpu
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +30,12 @@ NO_PLATFORM_HELP = (
 
 
 def import_pyopencl():
-    """The pyopencl module, or :class:`DeviceError` saying how to get it."""
+    """The pyopencl module, or :class:`DeviceError` saying how to get it.
+
+    The first call makes an Intel CPU runtime installed in this Python environment visible to the
+    ICD loader (:func:`.intel_cpu.enable_once`), which must happen before platforms are listed.
+    """
+    intel_cpu.enable_once()
     try:
         import pyopencl as cl
     except ImportError as exc:  # the wheel is missing or its ICD loader failed
@@ -150,8 +163,13 @@ def choose_device(spec: str | None = None) -> DeviceChoice:
     if gpus:
         return DeviceChoice(gpus[0], "first GPU")
     cpus = [d for _, d in devices if d.type & cl.device_type.CPU]
-    choice = cpus[0] if cpus else devices[0][1]
-    return DeviceChoice(choice, "no GPU found: CPU device", ["no OpenCL GPU: the parallel device is the CPU"])
+    notes = ["no OpenCL GPU: the parallel device is the CPU"]
+    if intel_cpu.STATUS.library:  # installed: say whether it is listed, and if not why
+        notes.append(f"Intel CPU OpenCL runtime: {intel_cpu.STATUS.how}")
+    if not cpus:
+        return DeviceChoice(devices[0][1], "no GPU found: first device", notes)
+    choice, why = preferred_cpu(cpus)
+    return DeviceChoice(choice, "no GPU found: CPU device" + (f" ({why})" if why else ""), notes)
 
 
 def _safe_devices(cl, platform) -> list:
@@ -168,7 +186,7 @@ def _match(cl, platforms, devices, spec: str):
         found = [d for _, d in devices if d.type & kind]
         if not found:
             raise DeviceError(f"no OpenCL {text.upper()} device; available: {_names(devices)}")
-        return found[0]
+        return preferred_cpu(found)[0] if text == "cpu" else found[0]
     parts = text.split(":")
     if all(part.isdigit() for part in parts if part) and parts[0]:
         p_index = int(parts[0])
@@ -211,3 +229,131 @@ def sequential_device(device) -> tuple[object | None, str]:
         return None, note
     return subs[0], ("sub-device of 1 compute unit running the 1-lane build of the kernels (one ray per "
                      "work-item), one work-item per work-group")
+
+
+# ------------------------------------------------------------------ what bench/drivers.py measured
+
+#: The CPU drivers' measurements the defaults follow, written by ``python -m bench.drivers --save-choice``.
+MEASURED_PATH = Path(__file__).with_name("cpu_drivers.json")
+
+_measured: dict | None = None
+
+
+def measured_cpu_drivers(path: Path | None = None) -> dict:
+    """The measured choice (``cpu_drivers.json``), or ``{}`` when it is missing or unreadable.
+
+    Keys: ``drivers`` (platform name -> ``lanes``, ``geomean_s`` per lanes, ``fast_s`` per lanes),
+    ``order`` (platform names, fastest first), ``machine``, ``date``, ``settings``, ``source``.
+    """
+    global _measured
+    if path is not None:
+        return _read_measured(path)
+    if _measured is None:
+        _measured = _read_measured(MEASURED_PATH)
+    return _measured
+
+
+def _read_measured(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        log.warning("cannot read the measured CPU drivers %s (%s): the defaults are the unmeasured ones", path, exc)
+        return {}
+    return data if isinstance(data, dict) and isinstance(data.get("drivers"), dict) else {}
+
+
+def _where(measured: dict) -> str:
+    return f"{measured.get('source', 'bench/drivers.py')} on {measured.get('machine', '?')}, {measured.get('date', '?')}"
+
+
+def preferred_cpu(cpus: list, measured: dict | None = None) -> tuple[object, str]:
+    """The CPU device to use by default among ``cpus``, and why (``""`` when there was no choice).
+
+    Of CPU devices on several drivers the one whose driver ``bench/drivers.py`` measured fastest
+    (lowest geometric mean of kernel times at its best lanes) wins; drivers it did not measure come
+    after the measured ones, in the order the ICD loader listed them.
+    """
+    if len(cpus) == 1:
+        return cpus[0], ""
+    measured = measured_cpu_drivers() if measured is None else measured
+    order = list(measured.get("order") or [])
+    rank = {name: i for i, name in enumerate(order)}
+    ranked = sorted(range(len(cpus)), key=lambda i: (rank.get(cpus[i].platform.name.strip(), len(rank)), i))
+    best = cpus[ranked[0]]
+    name = best.platform.name.strip()
+    if name not in rank:
+        return best, "first CPU listed; no CPU driver here was measured by bench/drivers.py"
+    others = [cpus[i].platform.name.strip() for i in ranked[1:]]
+    drivers = measured["drivers"]
+    beaten = [o for o in others if o in drivers and o != name]
+    if not beaten:
+        return best, f"{name}: the only CPU driver here that bench/drivers.py measured"
+    mine = drivers[name]
+    versus = ", ".join(f"{o} {_best_geomean(drivers[o]):.3f} s" for o in beaten)
+    return best, (f"{name} measured fastest: geometric mean of kernel times {_best_geomean(mine):.3f} s against "
+                  f"{versus} ({_where(measured)})")
+
+
+def _best_geomean(entry: dict) -> float:
+    return float(entry["geomean_s"][str(entry["lanes"])])
+
+
+class LanesChoice(NamedTuple):
+    """Rays per work-item for a device, and why."""
+
+    lanes: int
+    reason: str
+
+
+def preferred_lanes(device, measured: dict | None = None) -> LanesChoice:
+    """Rays per work-item for ``device``: what ``bench/drivers.py`` measured best for its driver.
+
+    GPUs get 1 (their hardware already runs work-items in warps); a CPU driver that was measured
+    gets the lanes with the lowest geometric mean of kernel times; an unmeasured CPU driver gets 8
+    (one AVX register of floats, what PoCL measured best here).
+
+    Parameters
+    ----------
+    device : pyopencl.Device
+        The device the renderer will run on.
+    measured : dict, optional
+        The measurements; default ``cpu_drivers.json`` beside this module.
+
+    Returns
+    -------
+    LanesChoice
+        ``(lanes, reason)``; the reason names the numbers it follows, for the results.
+    """
+    cl = import_pyopencl()
+    if not int(device.type) & int(cl.device_type.CPU):
+        return LanesChoice(1, "not a CPU: 1 ray per work-item, the hardware already runs work-items in warps")
+    measured = measured_cpu_drivers() if measured is None else measured
+    name = device.platform.name.strip()
+    entry = (measured.get("drivers") or {}).get(name)
+    if not entry:
+        return LanesChoice(8, f"{name} not measured by bench/drivers.py: 8 rays per work-item, the CPU default "
+                              "(one AVX register of floats)")
+    try:
+        lanes = int(entry["lanes"])
+        times = {int(k): float(v) for k, v in entry["geomean_s"].items()}
+        fast = {int(k): float(v) for k, v in (entry.get("fast_s") or {}).items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        log.warning("measured CPU drivers: entry for %s unreadable (%s); using 8 lanes", name, exc)
+        return LanesChoice(8, f"{name}: measurement unreadable, 8 rays per work-item (the CPU default)")
+    others = ", ".join(f"{n} lane{'s' if n > 1 else ''} {t:.3f} s" for n, t in sorted(times.items()) if n != lanes)
+    text = f"{name}: {lanes} lane{'s' if lanes > 1 else ''}, measured geometric mean {times[lanes]:.3f} s vs {others}"
+    if any(t < times[lanes] for t in times.values()):  # the standing 8 held against a lead within the noise
+        text += f", kept since no other lane count was faster by the margin x{float(measured.get('margin', 1.0)):.2f}"
+    if fast.get(lanes) is not None and len(fast) > 1:
+        text += " (FAST on the engine CT " + " vs ".join(f"{fast[n]:.3f} s" for n in [lanes, *sorted(set(fast) - {lanes})]) + ")"
+    return LanesChoice(lanes, f"{text}; {_where(measured)}")
+
+
+def lanes_reason(device, lanes: int) -> str:
+    """Why a renderer on ``device`` runs ``lanes`` rays per work-item, for the results."""
+    choice = preferred_lanes(device)
+    if choice.lanes == lanes:
+        return choice.reason
+    return f"{lanes} lanes as asked (the measured default would be {choice.lanes}: {choice.reason})"

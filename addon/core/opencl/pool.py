@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 
-from .devices import DeviceChoice, choose_device, sequential_device
+from .devices import DeviceChoice, choose_device, lanes_reason, sequential_device
 from .renderer import Renderer
 
 _lock = threading.Lock()
@@ -23,7 +23,7 @@ def parallel_renderer(spec: str | None = None) -> tuple[Renderer, dict]:
             choice: DeviceChoice = choose_device(spec)
             renderer = Renderer(choice.device)
             info = dict(renderer.info, role="parallel", chosen_by=choice.reason, notes=list(choice.notes),
-                        lanes=renderer.lanes)
+                        lanes=renderer.lanes, lanes_reason=lanes_reason(choice.device, renderer.lanes))
             _renderers[key] = (renderer, info)
         return _renderers[key]  # type: ignore[return-value]
 

@@ -21,14 +21,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import auto
-from ..bricks import brick_ranges, device_value_error, slot_ranges, visible_bricks
+from ..bricks import brick_ranges, device_value_error, macrocell_visible, slot_ranges, visible_bricks
 from ..camera import Camera, box_footprint
 from ..errors import DeviceError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
-from .devices import describe, import_pyopencl
+from .devices import describe, import_pyopencl, preferred_lanes
+from .gradients import GradientPlan, build_gradient, plan_gradient
 from .programs import PROGRAMS, ProgramCache
 
 log = logging.getLogger(__name__)
@@ -40,13 +41,19 @@ PARAMS_DTYPE = np.dtype([
     ("eye", _F4), ("forward", _F4), ("right", _F4), ("up", _F4), ("box_min", _F4), ("box_max", _F4),
     ("spacing", _F4), ("origin", _F4), ("shading", _F4), ("misc", _F4),
     ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4), ("lead", _I4), ("cells", _I4),
+    ("grad", _F4),
 ])
 
 #: Largest number of slots the kernels address: slot * 729 + 728 must fit a 32-bit int.
 MAX_SLOTS = (2**31 - 1) // STORED_VOXELS
 
+#: Bricks per macrocell edge (as a power of two): the coarse level ESS and FAST test first on the
+#: dense layout, 4^3 bricks of 8^3 voxels (32^3 voxels), like OSPRay's and pbrt-v4's coarse grids.
+MACROCELL_LOG2 = 2
+
 #: Kernel file of each variant.
-SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "FAST": "fast.cl"}
+SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "DELAY": "delay.cl",
+           "FAST": "fast.cl"}
 
 #: Integer dtypes kept as integers on the device, with the OpenCL type that holds them.
 _INT_STORAGE = ((np.uint8, "uchar"), (np.uint16, "ushort"), (np.int16, "short"))
@@ -70,13 +77,15 @@ class RenderResult:
     layout: str = "dense"  # the device layout that rendered: "dense" or "sparse"
 
 
+def shininess_define(shininess: float) -> int:
+    """``SHININESS_INT`` for a specular power: the integer when it is one (taken by squaring), else 0 (``pow``)."""
+    return int(shininess) if float(shininess).is_integer() and 1 <= shininess <= 1024 else 0
+
+
 def default_lanes(device) -> int:
-    """Rays per work-item: 8 on CPUs (an AVX register of floats), 1 on GPUs, whose
-    hardware already runs work-items in warps."""
-    cl = import_pyopencl()
-    if int(device.type) & int(cl.device_type.CPU):
-        return 8
-    return 1
+    """Rays per work-item: what ``bench/drivers.py`` measured best for the device's driver
+    (:func:`~.devices.preferred_lanes`: 1 on GPUs, whose hardware already runs work-items in warps)."""
+    return preferred_lanes(device).lanes
 
 
 def choose_storage(volume: Volume) -> tuple[np.ndarray, str, float, float, bool]:
@@ -144,8 +153,14 @@ def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tup
     return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else (0, 0, 0, 0)
 
 
-def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None) -> np.ndarray:
-    """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``)."""
+def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None,
+                gradient_units: float = 1.0, macrocell_log2: int = 0) -> np.ndarray:
+    """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``).
+
+    ``gradient_units`` turns the gradient's raw differences into differences of 0..1 values: 1 for six
+    trilinear reads (already 0..1), the value scale for a gradient volume of raw integer differences.
+    ``macrocell_log2``: bricks per macrocell edge as a power of two (0: the macrocell is the brick).
+    """
     x0, y0, rw, rh = rect
     params = np.zeros((), dtype=PARAMS_DTYPE)
     params["eye"][:3], params["eye"][3] = basis.eye, float(basis.orthographic)
@@ -158,6 +173,9 @@ def make_params(volume, basis, settings: RenderSettings, scale: float, offset: f
     stop = np.inf if settings.ert_threshold >= 1.0 else -np.log1p(-settings.ert_threshold)
     params["misc"] = (sh.gradient_epsilon ** 2, stop, scale, offset)
     params["dims"] = (*volume.shape_xyz, settings.max_steps)
+    # Central differences over two voxels, per smallest voxel, in float32 as the kernels multiply.
+    spacing = np.asarray(volume.spacing, np.float32)
+    params["grad"][:3] = np.float32(volume.min_spacing) / (np.float32(2.0) * spacing) * np.float32(gradient_units)
     params["image"] = (settings.width, settings.height, x0, y0)
     if volume.layout == "sparse":
         params["rect"] = (rw, rh, 8, 0)
@@ -165,7 +183,7 @@ def make_params(volume, basis, settings: RenderSettings, scale: float, offset: f
         params["cells"] = (*volume.cells_xyz, volume.top.size)
     else:
         params["rect"] = (rw, rh, settings.brick, 0)
-        params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], 0)
+        params["bricks"] = (brick_dims[2], brick_dims[1], brick_dims[0], macrocell_log2)
     return params
 
 
@@ -191,11 +209,21 @@ class Renderer:
     max_alloc_bytes : int, optional
         Largest device buffer to allocate; default the device's ``CL_DEVICE_MAX_MEM_ALLOC_SIZE``
         (tests lower it to see the refusal).
+    gradient_volume : bool
+        Shade dense volumes from a precomputed gradient volume (``gradients.py``; off: six trilinear
+        reads per shaded sample, to measure what it saves).  Sparse volumes always read six.
+    macrocells : bool
+        Test macrocells of 4^3 bricks before bricks on the dense layout (off: bricks only, to measure
+        what the coarse level saves).
+    delay_lanes : int, optional
+        DELAY's threshold: lanes of a packet that must hold a visible sample before it shades;
+        default half the lanes (1 lane: shade at once, RBDV's rule).
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True,
-                 lanes: int | None = None, max_alloc_bytes: int | None = None) -> None:
+                 lanes: int | None = None, max_alloc_bytes: int | None = None,
+                 gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -206,6 +234,9 @@ class Renderer:
         self.lanes = 1 if sequential else (lanes or default_lanes(device))
         self.footprint = footprint
         self.compact_storage = compact_storage
+        self.gradient_volume = gradient_volume
+        self.macrocell_log2 = MACROCELL_LOG2 if macrocells else 0
+        self.delay_lanes = max(1, min(self.lanes, delay_lanes or self.lanes // 2))
         self.programs = programs
         try:
             self.context = cl.Context([device])
@@ -221,6 +252,9 @@ class Renderer:
         self._outputs: dict[tuple, tuple] = {}
         self._converted: dict[tuple, object] = {}
         self._layouts: dict[tuple, object] = {}
+        self._gradient: tuple | None = None  # (volume key, buffer or None, plan, build seconds)
+        self._no_gradient = cl.Buffer(self.context, cl.mem_flags.READ_ONLY, size=16)  # the unused argument
+        self.gradient_builds = 0  # gradient volumes built, so tests can assert reuse
         self.uploads = 0  # volume uploads, so tests can assert reuse
         self.range_builds = 0  # brick min/max tables built
         self.visibility_builds = 0  # brick visibility tables derived from a transfer function
@@ -304,16 +338,41 @@ class Renderer:
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
                               "another device") from None
-        raw_max = 1.0 if cl_type == "float" else float(max(abs(float(raw.min())), abs(float(raw.max()))))
+        raw_lo, raw_hi = (0.0, 1.0) if cl_type == "float" else (float(raw.min()), float(raw.max()))
+        raw_max = max(abs(raw_lo), abs(raw_hi))
         storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(raw.dtype),
                    "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes),
                    "value_error": device_value_error(cl_type, scale, offset, raw_max)}
+        if cl_type != "float":
+            storage["raw_span"] = int(raw_hi - raw_lo)
         del array
         self._volume = (key, buf, index_buf, storage, scale, offset)
+        self._gradient = None
         self._ranges.clear()
         self._visible.clear()
         self.uploads += 1
         return self._volume[1:]
+
+    def _gradient_buffer(self, volume, vol_buf, storage: dict, scale: float, offset: float):
+        """(buffer or None, plan) of the uploaded dense volume's gradient volume, built on first use."""
+        key = _content_key(volume)
+        if self._gradient is not None and self._gradient[0] == key:
+            return self._gradient[1], self._gradient[2]
+        plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes, int(self.device.global_mem_size))
+        buf, seconds = None, 0.0
+        if plan.cl_type is not None:
+            try:
+                buf, seconds = build_gradient(self.cl, self.context, self.queue, self.programs, vol_buf, storage,
+                                              volume.shape_xyz, scale, offset, plan, PARAMS_DTYPE)
+                self.gradient_builds += 1
+            except self.cl.Error as exc:  # out of memory on a busy device: shade from six reads instead
+                plan = GradientPlan(None, False, 0, f"building the gradient volume failed ({exc}): six reads per "
+                                    "shaded sample")
+        if plan.cl_type is None:
+            log.info("%s: %s", volume.name, plan.reason)
+        storage["gradient"] = {"type": plan.cl_type, "bytes": plan.nbytes, "build_s": seconds, "reason": plan.reason}
+        self._gradient = (key, buf, plan, seconds)
+        return buf, plan
 
     def _table_buffer(self, table: np.ndarray):
         key = _table_key(table)
@@ -339,15 +398,18 @@ class Renderer:
 
     def _brick_buffer(self, volume, brick: int, table: np.ndarray, table_key: str, storage: dict):
         ranges = self.brick_ranges(volume, brick)
-        vkey = (_content_key(volume), brick, table_key)
+        vkey = (_content_key(volume), brick, table_key, self.macrocell_log2)
         entry = self._visible.get(vkey)
         if entry is None:
             if len(self._visible) > 32:  # a ramp being edited makes a new table per change: keep the cache small
                 self._visible.clear()
             visible = visible_bricks(ranges, table, storage["type"] == "float", storage["value_error"])
             self.visibility_builds += 1
+            flags = np.ascontiguousarray(visible).reshape(-1)
+            if volume.layout == "dense":  # the macrocells' flags follow the bricks' (kernels/dense.h)
+                flags = np.concatenate([flags, macrocell_visible(visible, 1 << self.macrocell_log2).reshape(-1)])
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
-                                 hostbuf=np.ascontiguousarray(visible))
+                                 hostbuf=flags)
             entry = (buf, visible)
             self._visible[vkey] = entry
         return entry, ranges.shape[:3]
@@ -417,12 +479,28 @@ class Renderer:
             x0, y0, rw, rh = intersect((x0, y0, rw, rh), window)
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
 
-        params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims)
+        grad_buf, grad_plan, notes = None, None, []
+        if not sparse and self.gradient_volume:
+            grad_buf, grad_plan = self._gradient_buffer(volume, vol_buf, storage, scale, offset)
+            if grad_buf is None:
+                notes.append(grad_plan.reason)
+        params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims,
+                             gradient_units=grad_plan.unit_scale(scale) if grad_buf is not None else 1.0,
+                             macrocell_log2=self.macrocell_log2)
 
         defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
                    "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
-                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes}
-        built = self.programs.get(self.context, SOURCES[choice.variant if choice else variant], defines)
+                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes,
+                   "GRADIENT_VOLUME": int(grad_buf is not None),
+                   "GRAD_T": grad_plan.cl_type if grad_buf is not None else "float4",
+                   "GRAD_PACKED": int(grad_buf is not None and grad_plan.cl_type == "uint"),
+                   "GRAD_INT": int(grad_buf is not None and grad_plan.cl_type == "short4"),
+                   "SHININESS_INT": shininess_define(settings.shading.shininess)}
+        kernel_variant = choice.variant if choice else variant
+        if kernel_variant == "DELAY":
+            defines["DELAY_LANES"] = self.delay_lanes
+
+        built = self.programs.get(self.context, SOURCES[kernel_variant], defines)
         kernel = built.kernel
         image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
         counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
@@ -430,7 +508,8 @@ class Renderer:
             cl.enqueue_fill_buffer(self.queue, out_buf, np.float32(0), 0, image.nbytes)
             kernel_s = 0.0
             if rw and rh:
-                kernel.set_args(vol_buf, index_buf, lut_buf, params, vis_buf, out_buf, count_buf)
+                kernel.set_args(vol_buf, index_buf, lut_buf, params, vis_buf, out_buf, count_buf,
+                                grad_buf if grad_buf is not None else self._no_gradient)
                 event = cl.enqueue_nd_range_kernel(self.queue, kernel, self._global_size(rw, rh), self.local_size)
                 event.wait()
                 kernel_s = (event.profile.end - event.profile.start) * 1e-9
@@ -456,7 +535,7 @@ class Renderer:
         return RenderResult(image=image, variant=variant, counters=counters, kernel_s=kernel_s, wall_s=wall_s,
                             device=self.info["name"], build_options=list(built.options), storage=storage,
                             rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None,
-                            layout=volume.layout)
+                            layout=volume.layout, notes=notes)
 
     def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
         """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole
@@ -470,6 +549,7 @@ class Renderer:
     def release(self) -> None:
         """Drop every device buffer now instead of waiting for garbage collection."""
         self._volume = None
+        self._gradient = None
         self._table.clear()
         self._visible.clear()
         self._outputs.clear()

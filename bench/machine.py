@@ -2,7 +2,7 @@
 
 Kept free of pyopencl and bpy so the report step (run in ``.venv-bench``) can
 use it: device descriptions are passed in as the dicts the measurements
-recorded (:func:`..opencl.devices.describe`).
+recorded (:func:`addon.core.opencl.devices.describe`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def source_state() -> dict:
     import subprocess
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[3]
+    root = Path(__file__).resolve().parents[1]
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False,
                                 timeout=10).stdout.strip()

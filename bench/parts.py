@@ -9,9 +9,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..camera import Camera
-from ..settings import CHOICES, RenderSettings
-from ..transfer import preset_for
+from addon.core.camera import Camera
+from addon.core.settings import RenderSettings
+from addon.core.transfer import preset_for
+
 from .config import Plan
 from .volumes import REAL, load_real, make_sample, table_volumes
 
@@ -28,7 +29,7 @@ def _volumes(names, plan: Plan) -> list:
 
 
 def _devices(device) -> dict:
-    from ..opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
 
     return {"parallel": parallel_renderer(device)[1], "sequential": sequential_renderer(device)[1]}
 
@@ -55,7 +56,8 @@ def single_worker(plan: Plan, out: Path, device) -> dict:
     """Run inside ``POCL_MAX_PTHREAD_COUNT=1`` (``samples/bench.py`` starts it): one thread, truly."""
     import os
 
-    from ..opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
+
     from .limit import sample_only
     from .tables import single_thread_rows
 
@@ -79,8 +81,9 @@ def single(plan: Plan, out: Path, device) -> dict:  # pragma: no cover - run as 
 
 
 def sweep(plan: Plan, out: Path, device) -> dict:
-    from ..opencl.pool import parallel_renderer
-    from ..phantoms import marschner_lobb
+    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.phantoms import marschner_lobb
+
     from .sweep import sweep_volume
 
     renderer = parallel_renderer(device)[0]
@@ -102,7 +105,8 @@ def sweep(plan: Plan, out: Path, device) -> dict:
 
 
 def scaling(plan: Plan, out: Path, device) -> dict:
-    from ..opencl.pool import parallel_renderer
+    from addon.core.opencl.pool import parallel_renderer
+
     from . import scaling as sc
 
     renderer = parallel_renderer(device)[0]
@@ -118,7 +122,8 @@ def scaling(plan: Plan, out: Path, device) -> dict:
 
 
 def limit(plan: Plan, out: Path, device) -> dict:
-    from ..opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
+
     from .limit import fractions, sample_only
 
     par, par_info = parallel_renderer(device)
@@ -146,7 +151,7 @@ def _evic_rate(renderer, volume, repeats: int) -> dict:
     import statistics
     import time
 
-    from ..opencl.evic_cl import evic_opencl
+    from addon.core.opencl.evic_cl import evic_opencl
 
     evic_opencl(volume, device=renderer.device, context=renderer.context)  # builds the kernels
     times = []
@@ -162,7 +167,8 @@ def _evic_rate(renderer, volume, repeats: int) -> dict:
 
 
 def leaveout(plan: Plan, out: Path, device) -> dict:
-    from ..opencl.pool import parallel_renderer
+    from addon.core.opencl.pool import parallel_renderer
+
     from . import leaveout as lo
 
     renderer, info = parallel_renderer(device)
@@ -178,8 +184,21 @@ def leaveout(plan: Plan, out: Path, device) -> dict:
     return {"device": info, **rows}
 
 
+def delay(plan: Plan, out: Path, device) -> dict:
+    from .delay import delay as measure
+
+    return measure(plan, out, device)
+
+
+def drivers(plan: Plan, out: Path, device) -> dict:
+    from .drivers import drivers as measure
+
+    return measure(plan, out, device)
+
+
 def import_(plan: Plan, out: Path, device) -> dict:
-    from ..phantoms import engine_like
+    from addon.core.phantoms import engine_like
+
     from .peers_cycles import import_timing
 
     return import_timing(engine_like(plan.import_n), plan.import_repeats)
@@ -218,14 +237,12 @@ def engine(plan: Plan, out: Path, device) -> dict:
 
 
 def vtk(plan: Plan, out: Path, device) -> dict:
-    from .peers_vtk import render_vtk
+    """VTK and Volray alternated in this process (:func:`.compare.compare_volumes`, the code of ``make compare``)."""
+    from .compare import compare_volumes
 
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
-    rows = []
-    for bv in _volumes(plan.table_volumes, plan):
-        png = str(out / f"vtk_{bv.name}.png") if bv.kind == "real" and not plan.quick else None
-        rows.append(render_vtk(bv.volume, preset_for(bv.volume), Camera.orbit_volume(bv.volume), settings,
-                               plan.vtk_repeats, png))
-        _log(f"  vtk: {bv.name} {rows[-1]['render_s']:.3f} s")
-    return {"renders": rows, "variants_compared": list(CHOICES)}
-
+    found = _volumes(plan.table_volumes, plan)
+    result = compare_volumes([(bv.name, bv.volume) for bv in found], settings, rounds=plan.vtk_repeats,
+                             out=None if plan.quick else out, device=device, log=_log)
+    result["sources"] = {bv.name: bv.source for bv in found}
+    return result

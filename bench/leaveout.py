@@ -4,6 +4,10 @@
   the default launches only the rectangle the volume's box projects to.
 * Compact storage: ``Renderer(compact_storage=False)`` uploads normalised float32;
   the default keeps integer volumes in their smallest exact type.
+* Gradient volume: ``Renderer(gradient_volume=False)`` shades from six trilinear reads; the
+  default reads each shaded sample's gradient from a per-voxel gradient volume (its bytes are shown).
+* Macrocells: ``Renderer(macrocells=False)`` tests bricks only; the default tests 4^3-brick
+  macrocells first (the jumps are counted).
 * Buffer reuse: a fresh renderer's first render (volume upload, brick tables,
   kernel build) against its second (nothing uploaded).
 * Transfer-function change: deriving brick visibility from the cached min/max
@@ -15,12 +19,13 @@ from __future__ import annotations
 import statistics
 import time
 
-from ..bricks import brick_ranges, visible_bricks
-from ..camera import Camera
-from ..opencl.renderer import Renderer
-from ..settings import RenderSettings
-from ..transfer import preset_for
-from ..volume import Volume
+from addon.core.bricks import brick_ranges, visible_bricks
+from addon.core.camera import Camera
+from addon.core.opencl.renderer import Renderer
+from addon.core.settings import RenderSettings
+from addon.core.transfer import preset_for
+from addon.core.volume import Volume
+
 from .scaling import onset_ramp
 
 
@@ -30,19 +35,27 @@ def _kernel(renderer, volume, tf, camera, settings, variant, repeats):
     return statistics.median(times), first
 
 
+#: The renderer switches :func:`switches` turns on and off.
+SWITCHES: tuple[str, ...] = ("footprint", "compact_storage", "gradient_volume", "macrocells")
+
+
 def switches(device, volume: Volume, settings: RenderSettings, variants=("FAST", "TVS"), repeats: int = 3) -> dict:
-    """Footprint and compact storage, each on and off, for each variant."""
+    """Each of :data:`SWITCHES` on and off, for each variant (on and off alternate per variant)."""
     tf, cam = preset_for(volume), Camera.orbit_volume(volume)
-    out = {"volume": volume.name, "footprint": [], "compact_storage": []}
-    for option in ("footprint", "compact_storage"):
+    out = {"volume": volume.name, **{option: [] for option in SWITCHES}}
+    for option in SWITCHES:
         for on in (True, False):
             renderer = Renderer(device, **{option: on})
             for variant in variants:
                 seconds, result = _kernel(renderer, volume, tf, cam, settings, variant, repeats)
+                gradient = result.storage.get("gradient") or {}
                 out[option].append({"on": on, "variant": variant, "parallel_s": seconds,
                                     "rays_launched": result.counters["rays_launched"],
+                                    "bricks_skipped": result.counters["bricks_skipped"],
                                     "pixels": settings.width * settings.height,
-                                    "device_bytes": result.storage["bytes"], "storage": result.storage["type"]})
+                                    "device_bytes": result.storage["bytes"] + gradient.get("bytes", 0),
+                                    "storage": result.storage["type"] + (f" + {gradient['type']} gradients"
+                                                                         if gradient.get("type") else "")})
             renderer.release()
     return out
 

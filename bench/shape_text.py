@@ -153,6 +153,15 @@ def other_text(d: dict) -> list[str]:
                          f"{fp[False]['parallel_s']:.3f} s off); compact storage holds {cs[True]['device_bytes']} bytes "
                          f"instead of {cs[False]['device_bytes']} ({cs[True]['variant']} {cs[True]['parallel_s']:.3f} s "
                          f"compact, {cs[False]['parallel_s']:.3f} s float32).")
+            for option, on_text, off_text in (("gradient_volume", "a gradient volume", "six reads"),
+                                              ("macrocells", "macrocells", "bricks alone")):
+                by = {(r["on"], r["variant"]): r for r in s.get(option, [])}
+                pairs = [(v, by[(True, v)], by[(False, v)]) for v in dict.fromkeys(r["variant"] for r in s.get(option, []))
+                         if (True, v) in by and (False, v) in by]
+                if pairs:
+                    text = "; ".join(f"{v} {on['parallel_s']:.3f} s with {on_text}, {off['parallel_s']:.3f} s with "
+                                     f"{off_text} (x{off['parallel_s'] / on['parallel_s']:.2f})" for v, on, off in pairs)
+                    lines.append(f"- **{option.replace('_', ' ').capitalize()}, {s['volume']}**: {text}.")
         for t in lo["tf_change"]:
             b = t["bricks"][0]
             lines.append(f"- **Transfer-function edit, {t['volume']}**: deriving visibility takes {b['visible_bricks_s'] * 1e3:.2f} ms "

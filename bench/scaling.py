@@ -16,11 +16,11 @@ from __future__ import annotations
 import statistics
 import time
 
-from ..camera import Camera
-from ..phantoms import engine_like
-from ..settings import RenderSettings
-from ..transfer import TransferFunction, preset_for
-from ..volume import Volume
+from addon.core.camera import Camera
+from addon.core.phantoms import engine_like
+from addon.core.settings import RenderSettings
+from addon.core.transfer import TransferFunction, preset_for
+from addon.core.volume import Volume
 
 
 def _point(renderer, volume, tf, camera, settings, variant, repeats) -> dict:

@@ -1,4 +1,4 @@
-"""Part "table1": the thesis's Table 1 and Table 2 through the one :func:`..benchmark.benchmark`.
+"""Part "table1": the thesis's Table 1 and Table 2 through the one :func:`addon.core.benchmark.benchmark`.
 
 Each volume is measured by its own ``benchmark()`` call (so the real CTs can
 take more repeats than the samples) and the results are merged into one
@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import statistics
 
-from ..benchmark import BenchmarkConfig, benchmark, to_json
-from ..settings import CHOICES, VARIANTS, RenderSettings
+from addon.core.benchmark import BenchmarkConfig, benchmark, to_json
+from addon.core.settings import CHOICES, VARIANTS, RenderSettings
+
 from .volumes import BenchVolume
 
 #: The thesis's Table 1 (GTX 680 against one i7-2600 thread): variant -> volume -> (CPU s, GPU s, speedup).
@@ -84,9 +85,9 @@ def auto_paired(volume, settings: RenderSettings, best: str, device: str | None 
     shared machine lands between them; alternating the two, pair by pair, puts
     the same drift on both.  The ratio is the median of the per-pair ratios.
     """
-    from ..camera import Camera
-    from ..opencl.pool import parallel_renderer
-    from ..transfer import preset_for
+    from addon.core.camera import Camera
+    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.transfer import preset_for
 
     renderer, _ = parallel_renderer(device)
     tf, camera = preset_for(volume), Camera.orbit_volume(volume)
@@ -102,7 +103,7 @@ def auto_paired(volume, settings: RenderSettings, best: str, device: str | None 
 
 
 def auto_vs_best(results: dict) -> list[dict]:
-    """Per volume: AUTO's parallel time against the fastest of the six variants, and AUTO's choice."""
+    """Per volume: AUTO's parallel time against the fastest of the variants, and AUTO's choice."""
     out = []
     for vol in results["volumes"]:
         rows = {r["variant"]: r for r in results["runs"] if r["volume"] == vol["name"]}
@@ -162,9 +163,9 @@ def single_thread_rows(volumes: list[BenchVolume], settings: RenderSettings, rep
     one-compute-unit sub-device really is one thread, which the issue's baseline
     (the same sub-device in a normal process) is not on PoCL.
     """
-    from ..camera import Camera
-    from ..opencl.pool import sequential_renderer
-    from ..transfer import preset_for
+    from addon.core.camera import Camera
+    from addon.core.opencl.pool import sequential_renderer
+    from addon.core.transfer import preset_for
 
     renderer, _info = sequential_renderer(device)
     rows = []

@@ -5,7 +5,8 @@ Pure Python (no numpy, no pyopencl), so the report step runs in ``.venv-bench``.
 
 from __future__ import annotations
 
-from .. import tables as core_tables
+from addon.core import tables as core_tables
+
 from .machine import header
 
 

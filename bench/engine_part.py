@@ -4,7 +4,7 @@ F12: the engine CT imported with Volray, a camera on it, Volray as the render en
 ``bpy.ops.render.render()`` timed (wall) the way a user meets it: the first render (voxels to
 the device, tables, kernel build or PoCL's cache) and the later ones (median).
 
-Viewport: the worker thread's own path (:func:`~..viewport.render_job`, no GPU drawing, which
+Viewport: the worker thread's own path (:func:`addon.blender.viewport.render_job`, no GPU drawing, which
 the bpy module cannot do) at 800x600 from a viewport-like view (a window and a view matrix): the
 coarse frame (a quarter of the resolution, twice the step) and the refined one, medians.
 """
@@ -125,6 +125,6 @@ def run(plan, out: Path, device, log) -> dict:
         f"{still['later_s']:.2f} s")
     view = viewport_frames(str(path), plan.viewport_size[0], plan.viewport_size[1], plan.engine_repeats)
     log(f"  engine: viewport coarse {view['coarse_s'] * 1e3:.0f} ms, refined {view['refined_s'] * 1e3:.0f} ms")
-    from ..opencl.pool import parallel_renderer
+    from addon.core.opencl.pool import parallel_renderer
 
     return {"device": parallel_renderer(device)[1], "f12": still, "viewport": view}

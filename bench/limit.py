@@ -19,13 +19,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..camera import Camera, box_footprint
-from ..errors import KernelBuildError
-from ..opencl.programs import PROGRAMS
-from ..opencl.renderer import Renderer, choose_storage, make_params
-from ..settings import RenderSettings
-from ..transfer import LUT_SIZE
-from ..volume import Volume
+from addon.core.camera import Camera, box_footprint
+from addon.core.errors import KernelBuildError
+from addon.core.opencl.programs import PROGRAMS
+from addon.core.opencl.renderer import Renderer, choose_storage, make_params
+from addon.core.settings import RenderSettings
+from addon.core.transfer import LUT_SIZE
+from addon.core.volume import Volume
 
 
 def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: float, offset: float,
@@ -87,7 +87,9 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
         lanes = defines["LANES"] = 1
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")
     kernel = built.kernel
-    kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters)
+    no_gradient = cl.Buffer(ctx, cl.mem_flags.READ_ONLY, size=16)  # sampling alone reads no gradient volume
+    kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters,
+                    no_gradient)
     packets = -(-rw // lanes)  # one work-item per `lanes` adjacent pixels of a row
     if local is None:
         global_size = (packets, rh)

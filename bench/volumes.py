@@ -11,11 +11,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import phantoms
-from ..volume import Volume
+from addon.core import phantoms
+from addon.core.volume import Volume
 
-#: The project root (``addon/core/bench`` is three levels down).
-ROOT = Path(__file__).resolve().parents[3]
+#: The project root (``bench`` is one level down).
+ROOT = Path(__file__).resolve().parents[1]
 
 #: What the thesis calls each volume, for the comparison text.
 THESIS_ROLE = {"engine_ct": "Engine Block", "abdomen_ct": "Abdomen", "metal_plate": "Metal Plate",
@@ -49,7 +49,7 @@ class BenchVolume:
 
 def load_real(name: str) -> BenchVolume | None:
     """A real CT by name, or ``None`` when the data folder lacks it."""
-    from ..readers import read_volume
+    from addon.core.readers import read_volume
 
     path = data_dir() / REAL[name]
     if not path.exists():

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 #: The project root (``addon/`` lives in it): the child processes import the core from here.
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def puff_pieces(edge: int, target_voxels: float, seed: int, sigma: float = 15.5):
@@ -52,7 +52,7 @@ def puff_pieces(edge: int, target_voxels: float, seed: int, sigma: float = 15.5)
 
 def generate(path: Path, edge: int, target_voxels: float, seed: int = 11) -> dict:
     """Write the puff grid to ``path``; what was written and how long it took."""
-    from ..vdb_io import write_fog_pieces
+    from addon.core.vdb_io import write_fog_pieces
 
     t0 = time.perf_counter()
     info = write_fog_pieces(path, puff_pieces(edge, target_voxels, seed))
@@ -75,12 +75,12 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
     """Run in a child process: read, first render, later renders and peak memory of one layout."""
     import resource
 
-    from ..camera import Camera
-    from ..opencl.devices import choose_device
-    from ..opencl.renderer import Renderer
-    from ..settings import RenderSettings
-    from ..transfer import preset_for
-    from ..vdb_io import openvdb_module, read_vdb
+    from addon.core.camera import Camera
+    from addon.core.opencl.devices import choose_device
+    from addon.core.opencl.renderer import Renderer
+    from addon.core.settings import RenderSettings
+    from addon.core.transfer import preset_for
+    from addon.core.vdb_io import openvdb_module, read_vdb
 
     openvdb_module()  # import bpy/OpenVDB before the clock: Blender has them loaded already
     baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -90,7 +90,7 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
     out = {"layout": layout, "method": method, "read_s": t_read - t0, "baseline_rss_bytes": baseline,
            "box_voxels": int(volume.voxel_count), "read_info": volume.info.get("read")}
     if layout == "read-only":
-        from ..vdb_io import value_iteration_rate
+        from addon.core.vdb_io import value_iteration_rate
 
         out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
         out["value_iterator"] = value_iteration_rate(path)
@@ -114,7 +114,7 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
                later_wall_s=statistics.median(walls), auto_kernel_s=auto.kernel_s, auto=auto.auto,
                auto_layout=auto.layout)
     if layout == "sparse":
-        from ..opencl.evic_cl import evic_on_device
+        from addon.core.opencl.evic_cl import evic_on_device
 
         t = time.perf_counter()
         ev = evic_on_device(volume, device)
@@ -132,7 +132,7 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
 def _child(path: Path, layout: str, method: str, size: int, repeats: int, device: str | None, log,
            env: dict | None = None) -> dict:
     """:func:`measure` in a fresh process, so its peak memory is its own."""
-    cmd = [sys.executable, "-m", "addon.core.bench.sparse_part", str(path), layout, method, str(size), str(repeats),
+    cmd = [sys.executable, "-m", "bench.sparse_part", str(path), layout, method, str(size), str(repeats),
            device or ""]
     t0 = time.perf_counter()
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env={**os.environ, **(env or {})})
@@ -149,11 +149,11 @@ def _child(path: Path, layout: str, method: str, size: int, repeats: int, device
 
 def layout_cost(volume, size: int, rounds: int, device: str | None) -> dict:
     """FAST dense against FAST sparse on one volume, alternating, median kernel seconds and their ratio."""
-    from ..camera import Camera
-    from ..opencl.pool import parallel_renderer
-    from ..settings import RenderSettings
-    from ..sparse import from_dense
-    from ..transfer import preset_for
+    from addon.core.camera import Camera
+    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.settings import RenderSettings
+    from addon.core.sparse import from_dense
+    from addon.core.transfer import preset_for
 
     renderer = parallel_renderer(device)[0]
     bricks = from_dense(volume)
@@ -170,7 +170,8 @@ def layout_cost(volume, size: int, rounds: int, device: str | None) -> dict:
 
 def run(plan, out: Path, device: str | None, log) -> dict:
     """The whole part; files are generated in a temporary folder and removed."""
-    from ..opencl.pool import parallel_renderer
+    from addon.core.opencl.pool import parallel_renderer
+
     from .volumes import load_real, make_sample
 
     with tempfile.TemporaryDirectory(prefix="volray-sparse-") as tmp:
@@ -187,7 +188,7 @@ def run(plan, out: Path, device: str | None, log) -> dict:
         a, b = np.load(grid.with_suffix(".sparse.npy")), np.load(grid.with_suffix(".dense.npy"))
         image_diff = float(np.abs(a - b).max())
         far = Path(tmp) / "far.vdb"
-        from ..vdb_io import write_fog_pieces
+        from addon.core.vdb_io import write_fog_pieces
 
         far_made = write_fog_pieces(far, corner_pieces(plan.sparse_far_edge))
         far_made["edge"] = plan.sparse_far_edge
@@ -202,7 +203,7 @@ def run(plan, out: Path, device: str | None, log) -> dict:
             "layout_cost": cost, "settings": {"size": size, "step": 0.5, "variant": "FAST", "repeats": repeats}}
 
 
-if __name__ == "__main__":  # a child of _child(): python -m addon.core.bench.sparse_part PATH LAYOUT METHOD SIZE R DEV
+if __name__ == "__main__":  # a child of _child(): python -m bench.sparse_part PATH LAYOUT METHOD SIZE R DEV
     path_arg, layout_arg, method_arg, size_arg, repeats_arg, device_arg = sys.argv[1:7]
     print(json.dumps(measure(path_arg, layout_arg, method_arg, int(size_arg), int(repeats_arg), device_arg or None),
                      default=str))

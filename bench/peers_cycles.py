@@ -27,9 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..camera import Camera
-from ..transfer import TransferFunction
-from ..volume import Volume
+from addon.core.camera import Camera
+from addon.core.transfer import TransferFunction
+from addon.core.volume import Volume
+
 from .volumes import ROOT
 
 EXTENSION = "bl_ext.volray_bench.volray"

@@ -6,8 +6,10 @@ targets are reported, never asserted (``docs/benchmarks.md``).
 
 from __future__ import annotations
 
-from ..settings import CHOICES, VARIANTS
+from addon.core.settings import VARIANTS
+
 from .machine import header
+from .report_compare import compare_md
 from .report_tables import _f, _table
 
 
@@ -15,36 +17,12 @@ def _runs(t1: dict | None) -> dict:
     return {(r["volume"], r["variant"]): r for r in (t1 or {}).get("runs", [])}
 
 
-def _best(t1: dict, volume: str) -> tuple[str | None, float | None]:
-    runs = _runs(t1)
-    timed = {v: runs[(volume, v)]["parallel_s"] for v in CHOICES if (volume, v) in runs and runs[(volume, v)]["parallel_s"]}
-    if not timed:
-        return None, None
-    best = min(timed, key=timed.get)
-    return best, timed[best]
-
-
 def peers_md(t1: dict | None, vtk: dict | None, cyc: dict | None, imp: dict | None, host: dict) -> str:
     parts = []
     runs = _runs(t1)
     device = (t1 or {}).get("devices", {}).get("parallel")
-    if vtk:
-        r0 = vtk["renders"][0] if vtk["renders"] else {}
-        settings = (f"{r0.get('image', ['?'])[0]}^2, sample distance = step x min spacing, opacity unit distance = "
-                    f"unit step x min spacing, Phong 0.3/0.7/0.2/32, AutoAdjustSampleDistances off, "
-                    f"ImageSampleDistance 1, VTK {r0.get('vtk_version')} ({r0.get('window')}, offscreen), "
-                    f"{r0.get('threads')} threads; median of the timed Render() calls")
-        parts += [header("VTK vtkFixedPointVolumeRayCastMapper against Volray", vtk["host"], device, settings,
-                         ["Volray times: parallel kernel seconds of Table 1 (same run, same size and step)"]), ""]
-        rows = []
-        for r in vtk["renders"]:
-            best, best_s = _best(t1, r["volume"]) if t1 else (None, None)
-            bvr = runs.get((r["volume"], "BVR"), {}).get("parallel_s")
-            rows.append([r["volume"], _f(r["render_s"], 3), _f(r["first_render_s"], 3), f"{best} {_f(best_s, 4)}",
-                         _f(r["render_s"] / best_s if best_s else None, 2), _f(bvr, 4),
-                         _f(r["render_s"] / bvr if bvr else None, 2)])
-        parts += [_table(["volume", "VTK s", "VTK first render s", "Volray best", "VTK / best", "Volray BVR s",
-                          "VTK / BVR"], rows), ""]
+    if vtk:  # measured alternately with Volray in one process (compare.py), not taken from Table 1
+        parts += [compare_md(vtk), ""]
     if cyc:
         rows = []
         for r in cyc["renders"]:
@@ -75,12 +53,14 @@ def leaveout_md(lo: dict) -> str:
                     "the Table 1 size and step, transfer function and camera of Table 1"), ""]
     rows = []
     for vol in lo["switches"]:
-        for option in ("footprint", "compact_storage"):
-            for r in vol[option]:
+        for option in ("footprint", "compact_storage", "gradient_volume", "macrocells"):
+            for r in vol.get(option, []):
                 rows.append([vol["volume"], option.replace("_", " "), "on" if r["on"] else "off", r["variant"],
-                             _f(r["parallel_s"], 4), r["rays_launched"], r["device_bytes"], r["storage"]])
-    parts += [_table(["volume", "switch", "state", "variant", "parallel s", "rays launched", "device bytes",
-                      "storage"], rows), "", "### Buffer reuse: first and second render of a fresh renderer", ""]
+                             _f(r["parallel_s"], 4), r["rays_launched"], r.get("bricks_skipped", ""),
+                             r["device_bytes"], r["storage"]])
+    parts += [_table(["volume", "switch", "state", "variant", "parallel s", "rays launched", "jumps",
+                      "device bytes (values + gradients)", "storage"], rows), "",
+              "### Buffer reuse: first and second render of a fresh renderer", ""]
     rows = [[r["volume"], r["variant"], x["render"], _f(x["wall_s"], 4), _f(x["kernel_s"], 4), x["uploads"],
              x["range_builds"], x["visibility_builds"]] for r in lo["reuse"] for x in r["renders"]]
     parts += [_table(["volume", "variant", "render", "wall s", "kernel s", "volume uploads", "min/max builds",
@@ -103,20 +83,16 @@ def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
         out.append({"target": name, "value": value, "goal": goal, "met": met, "detail": detail})
 
     runs = _runs(t1)
-    for r in (vtk or {}).get("renders", []):
+    for r in (vtk or {}).get("rows", []):
         vol = next((v for v in (t1 or {}).get("volumes", []) if v["name"] == r["volume"]), None)
-        if not vol or vol.get("kind") != "real":
+        if not vol or vol.get("kind") != "real":  # the targets name the CTs; the samples are in the table
             continue
-        best, best_s = _best(t1, r["volume"])
-        bvr = runs.get((r["volume"], "BVR"), {}).get("parallel_s")
-        if best_s:
-            ratio = r["render_s"] / best_s
-            add(f"best variant >= 2x faster than VTK fixed-point ({r['volume']})", ratio, 2.0, ratio >= 2.0,
-                f"{best} {best_s:.3f} s against VTK {r['render_s']:.3f} s: x{ratio:.2f}")
-        if bvr:
-            ratio = r["render_s"] / bvr
-            add(f"BVR no slower than VTK fixed-point ({r['volume']})", ratio, 1.0, ratio >= 1.0,
-                f"BVR {bvr:.3f} s against VTK {r['render_s']:.3f} s: x{ratio:.2f}")
+        bvr = r["variants"]["BVR"]["kernel_s"]
+        add(f"best variant >= 2x faster than VTK fixed-point ({r['volume']})", r["ratio"], 2.0, r["ratio"] >= 2.0,
+            f"{r['best_variant']} {r['best_s']:.3f} s kernel against VTK {r['vtk_s']:.3f} s, alternated in one "
+            f"process: x{r['ratio']:.2f}; image RMSE {r['image_rmse']:.4f}")
+        add(f"BVR no slower than VTK fixed-point ({r['volume']})", r["bvr_ratio"], 1.0, r["bvr_ratio"] >= 1.0,
+            f"BVR {bvr:.3f} s against VTK {r['vtk_s']:.3f} s: x{r['bvr_ratio']:.2f}")
     for r in (cyc or {}).get("renders", []):
         fast = runs.get((r["volume"], "FAST"), {}).get("parallel_s")
         if fast and t1["settings"]["width"] == r["image"][0]:

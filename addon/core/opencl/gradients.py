@@ -1,0 +1,113 @@
+"""The dense layout's gradient volume: each voxel's central differences, built on the device once per volume.
+
+Shading needs the gradient at every shaded sample.  Six trilinear reads (48 voxel fetches) give it
+exactly; so does one trilinear read of the voxels' own central differences, because trilinear
+interpolation commutes with a shift by one voxel (``kernels/dense.h``, ``docs/model.md``).  The
+second costs eight fetches of a 4-vector, and the image stays the same to float rounding.
+
+The volume is compact where that is exact: ``short4`` (8 bytes a voxel) holds the raw differences
+of any integer volume whose value span fits 15 bits (every 8-bit and 12-bit CT), ``float4`` (16
+bytes) the differences of 0..1 values otherwise.  When it would not fit the device (or the share of
+its memory it may take), the kernels fall back to six reads and the render says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Largest share of the device's global memory the gradient volume may take.
+MEMORY_SHARE = 0.25
+
+
+@dataclass(frozen=True)
+class GradientPlan:
+    """How a volume's gradient volume is stored, or why there is none.
+
+    Attributes
+    ----------
+    cl_type : str or None
+        ``"short4"`` or ``"float4"``; ``None`` when the kernels read six samples instead.
+    raw : bool
+        The differences are of the raw integers (the shading scales them by the value scale).
+    nbytes : int
+        Device bytes it takes (0 when there is none).
+    reason : str
+        Why this storage, or why none.
+    """
+
+    cl_type: str | None
+    raw: bool
+    nbytes: int
+    reason: str
+
+    def unit_scale(self, scale: float) -> float:
+        """Factor from the stored differences to differences of 0..1 values (``scale``: the value scale)."""
+        return scale if self.raw else 1.0
+
+
+def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes: int) -> GradientPlan:
+    """Choose the gradient volume's storage for an uploaded dense volume.
+
+    Parameters
+    ----------
+    storage : dict
+        The renderer's storage record: ``type`` (OpenCL type of the values), ``windowed`` and
+        ``raw_span`` (largest minus smallest raw value, integer storage only).
+    voxels : int
+        Voxels of the box.
+    limit_bytes, global_mem_bytes : int
+        The device's largest buffer and its whole memory.
+    """
+    integer = storage["type"] != "float"
+    windowed = storage["windowed"]
+    span = storage.get("raw_span", 1 << 16)
+    if integer and not windowed and span <= 511:
+        cl_type, raw, why = "uint", True, "raw integer differences fit three 10-bit fields (exact)"
+    elif integer and not windowed and span <= 32767:
+        cl_type, raw, why = "short4", True, "raw integer differences fit 16 bits (exact)"
+    elif integer and not windowed:
+        cl_type, raw, why = "float4", True, "raw differences exceed 16 bits"
+    else:
+        cl_type, raw = "float4", False
+        why = "a window clamps each voxel" if windowed else "float32 values"
+    nbytes = voxels * {"uint": 4, "short4": 8, "float4": 16}[cl_type]
+    budget = min(limit_bytes, int(global_mem_bytes * MEMORY_SHARE))
+    if nbytes > budget:
+        return GradientPlan(None, False, 0,
+                            f"gradient volume ({nbytes / 2**20:.0f} MiB of {cl_type}) exceeds {budget / 2**20:.0f} MiB "
+                            f"(the device's largest buffer, or {MEMORY_SHARE:.0%} of its memory): six reads per "
+                            "shaded sample")
+    return GradientPlan(cl_type, raw, nbytes, f"{cl_type}: {why}")
+
+
+def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_xyz, scale: float, offset: float,
+                   plan: GradientPlan, params_dtype) -> tuple[object, float]:
+    """Build the gradient volume on the device with ``kernels/gradient.cl``.
+
+    Returns
+    -------
+    (pyopencl.Buffer, float)
+        The buffer and the seconds the kernel took.
+    """
+    params = np.zeros((), dtype=params_dtype)
+    params["dims"] = (*shape_xyz, 0)
+    params["misc"] = (0.0, 0.0, scale, offset)
+    defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
+               "VOXEL_WINDOWED": int(storage["windowed"]), "GRAD_T": plan.cl_type, "GRAD_RAW": int(plan.raw),
+               "GRAD_PACKED": int(plan.cl_type == "uint")}
+    built = programs.get(context, "gradient.cl", defines, kernel_name="gradient")
+    buf = cl.Buffer(context, cl.mem_flags.READ_WRITE, size=max(plan.nbytes, 16))
+    t0 = time.perf_counter()
+    built.kernel.set_args(vol_buf, params, buf)
+    event = cl.enqueue_nd_range_kernel(queue, built.kernel, tuple(int(n) for n in shape_xyz), None)
+    event.wait()
+    seconds = (event.profile.end - event.profile.start) * 1e-9
+    log.info("gradient volume %s of %s: %.1f MiB in %.3f s (%.3f s wall)", plan.cl_type,
+             "x".join(map(str, shape_xyz)), plan.nbytes / 2**20, seconds, time.perf_counter() - t0)
+    return buf, seconds

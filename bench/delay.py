@@ -1,0 +1,90 @@
+"""Part "delay": iteration delaying (DELAY) against RBDV on every Table 1 volume, at each threshold.
+
+The thesis's first future-work item.  DELAY is RBDV whose lanes hold a visible sample until
+``delay_lanes`` lanes of the packet want the shading branch (or none can go on without it); the image
+is RBDV's exactly (tests/test_fast_paths.py), so only the time moves.  Per volume, RBDV and each
+threshold alternate in every round (one renderer each, all on the same device and lanes), medians
+of ``repeats``; the ratio is RBDV's time over DELAY's (above 1: delaying pays).
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+from addon.core.camera import Camera
+from addon.core.opencl.pool import parallel_renderer
+from addon.core.opencl.renderer import Renderer
+from addon.core.settings import RenderSettings
+from addon.core.transfer import preset_for
+
+from .config import Plan
+from .volumes import table_volumes
+
+#: Lanes that must wait before a packet shades (8-lane packets: 1 is RBDV's own rule).
+THRESHOLDS: tuple[int, ...] = (1, 2, 4, 8)
+
+
+def delay(plan: Plan, out: Path, device) -> dict:
+    """Measure DELAY at each of :data:`THRESHOLDS` against RBDV; returns the part's JSON."""
+    base, info = parallel_renderer(device)
+    lanes = base.lanes
+    thresholds = [t for t in THRESHOLDS if t <= lanes]
+    renderers = {t: Renderer(base.device, lanes=lanes, delay_lanes=t) for t in thresholds}
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    repeats = 1 if plan.quick else plan.repeats_real
+    volumes, missing = table_volumes(list(plan.table_volumes), plan.sample_n)
+    rows = []
+    for bv in volumes:
+        volume = bv.volume
+        tf, camera = preset_for(volume), Camera.orbit_volume(volume)
+        runs = {"RBDV": (base, "RBDV"), **{f"DELAY {t}": (renderers[t], "DELAY") for t in thresholds}}
+        times: dict[str, list[float]] = {name: [] for name in runs}
+        counters = {}
+        for renderer, variant in runs.values():  # untimed: builds and uploads
+            renderer.render(volume, tf, camera, settings, variant)
+        for _ in range(repeats):
+            for name, (renderer, variant) in runs.items():
+                result = renderer.render(volume, tf, camera, settings, variant)
+                times[name].append(result.kernel_s)
+                counters[name] = {k: result.counters[k] for k in ("samples_taken", "samples_shaded")}
+        rbdv = statistics.median(times["RBDV"])
+        row = {"volume": bv.name, "rbdv_s": rbdv, "rbdv_all_s": times["RBDV"], "counters": counters["RBDV"],
+               "delay": []}
+        for t in thresholds:
+            seconds = statistics.median(times[f"DELAY {t}"])
+            row["delay"].append({"lanes_waiting": t, "kernel_s": seconds, "all_s": times[f"DELAY {t}"],
+                                 "rbdv_over_delay": rbdv / seconds if seconds > 0 else None})
+        rows.append(row)
+        print(f"  delay: {bv.name} RBDV {rbdv:.4f} s; " + ", ".join(
+            f"{d['lanes_waiting']}: {d['kernel_s']:.4f} s" for d in row["delay"]), flush=True)
+    for renderer in renderers.values():
+        renderer.release()
+    return {"device": dict(info, lanes=lanes), "lanes": lanes, "thresholds": thresholds, "rows": rows,
+            "missing": missing, "repeats": repeats}
+
+
+def delay_md(d: dict) -> str:
+    """The part's table: RBDV and DELAY at each threshold, with RBDV / DELAY."""
+    dev = d["device"]
+    head = [f"- Device: {dev.get('name')} ({dev.get('platform')}), {d['lanes']} rays per work-item",
+            (f"- Settings: Table 1's size, step, transfer function and camera; median of {d['repeats']} kernel "
+             "runs, RBDV and every threshold alternating in each round"),
+            ("- DELAY's image is RBDV's exactly (same samples, same order per lane): only the time moves. "
+             "RBDV / DELAY above 1 means delaying pays."), ""]
+    cols = ["volume", "samples taken", "shaded", "RBDV s"] + [f"DELAY {t} s (RBDV / it)" for t in d["thresholds"]]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in d["rows"]:
+        cells = [r["volume"], str(r["counters"]["samples_taken"]), str(r["counters"]["samples_shaded"]),
+                 f"{r['rbdv_s']:.4f}"]
+        cells += [f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" for x in r["delay"]]
+        lines.append("| " + " | ".join(cells) + " |")
+    best = [max(r["delay"], key=lambda x: x["rbdv_over_delay"] or 0) for r in d["rows"]]
+    verdict = ("delaying pays on " + ", ".join(f"{r['volume']} (x{b['rbdv_over_delay']:.2f} at {b['lanes_waiting']})"
+                                              for r, b in zip(d["rows"], best) if (b["rbdv_over_delay"] or 0) > 1.02)
+               or "delaying pays on no volume")
+    why = ("On CPU packets the shading branch costs the same whatever number of lanes take it, and a lane that "
+           "holds its sample leaves its slot idle in the sampling that follows; the more lanes must wait, the "
+           "more sampling runs under-filled. A GPU warp of 32 pays for divergence the same way, so the same "
+           "vote (sub-group any/all) is the experiment to run there; no GPU was measured here.")
+    return "\n".join([*head, *lines, "", f"Verdict: {verdict}.", "", why])

@@ -1,0 +1,321 @@
+"""Part ``drivers``: every variant on every CPU OpenCL driver found, at 1 and 8 rays per work-item.
+
+Two CPU drivers install from PyPI: PoCL (``pocl-binary-distribution``) and Intel's CPU runtime
+(``requirements-intel.txt``, made visible by :mod:`addon.core.opencl.intel_cpu`).  Their compilers
+differ: Intel's vectorises one ray per work-item across work-items, PoCL needs the 8-ray packets of
+``kernels/lanes.h`` to fill the vector lanes.  This part renders BVR ... AUTO on the real CTs at
+each driver and lane count, the drivers alternating within each round so that a load change on
+the shared machine hits both, and keeps the median of the kernel times.
+
+:func:`choose` turns the table into the defaults the core follows (``cpu_drivers.json`` beside
+``addon/core/opencl/devices.py``): per driver the lanes with the lowest geometric mean of kernel
+times, and the drivers ordered by that mean; the standing defaults (PoCL, 8 lanes) stay unless
+beaten by :data:`MARGIN`.  The geometric mean weighs every (volume, variant) alike, so BVR's
+seconds do not drown FAST's tenths.
+
+Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from pathlib import Path
+
+from addon.core.camera import Camera
+from addon.core.settings import CHOICES, RenderSettings
+from addon.core.transfer import preset_for
+
+from .config import Plan
+from .machine import header
+from .volumes import table_volumes
+
+#: Rays per work-item measured: the GPU-style build and the CPU packets.
+LANES: tuple[int, ...] = (1, 8)
+
+#: The volumes of the full run (the thesis's Engine Block and Abdomen).
+VOLUMES: tuple[str, ...] = ("engine_ct", "abdomen_ct")
+
+#: The volume whose FAST times the lanes reason quotes.
+QUOTED_VOLUME = "engine_ct"
+
+#: How much faster another choice must be to replace the standing one (PoCL, 8 lanes on CPUs): the
+#: kernel times of one case moved by more than this between rounds on the shared 2-core machine,
+#: so a smaller lead is not a measured difference.
+MARGIN = 1.10
+
+#: The standing defaults, kept unless a measurement beats them by :data:`MARGIN`.
+STANDING_DRIVER = "Portable Computing Language"
+STANDING_LANES = 8
+
+
+def _log(text: str) -> None:
+    print(text, flush=True)
+
+
+def cpu_devices() -> list[tuple[str, object]]:
+    """``(platform name, device)`` of the first CPU device of each OpenCL platform."""
+    from addon.core.opencl.devices import import_pyopencl
+
+    cl = import_pyopencl()
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:
+        return []
+    found = []
+    for platform in platforms:
+        try:
+            cpus = platform.get_devices(device_type=cl.device_type.CPU)
+        except cl.Error:  # a platform without CPU devices raises DEVICE_NOT_FOUND
+            continue
+        if cpus:
+            found.append((platform.name.strip(), cpus[0]))
+    return found
+
+
+def drivers(plan: Plan, out: Path, device) -> dict:
+    """Kernel medians of every variant on every CPU driver at each of :data:`LANES`.
+
+    Parameters
+    ----------
+    plan : Plan
+        ``size``, ``step`` and ``repeats_real`` (median of that many runs); ``quick`` renders the
+        generated engine-like sample once instead of the real CTs.
+    out : Path
+        Unused (the orchestration writes ``drivers.json``); kept for the parts' signature.
+    device : str or None
+        Ignored: this part measures every CPU device found, and says so in its notes.
+
+    Returns
+    -------
+    dict
+        ``devices`` (what each driver is), ``rows`` (one per volume, variant, driver and lanes:
+        ``kernel_s`` median, ``times``, ``max_abs_diff`` against the first driver's image),
+        ``choice`` (:func:`choose`), ``settings``, ``notes``.
+    """
+    from addon.core.errors import VolrayError
+    from addon.core.opencl import intel_cpu
+    from addon.core.opencl.devices import describe
+    from addon.core.opencl.renderer import Renderer
+
+    found = cpu_devices()
+    notes = [f"Intel CPU runtime: {intel_cpu.STATUS.how}"]
+    if device:
+        notes.append(f"device {device!r} ignored: this part measures every CPU OpenCL device found")
+    names = ("engine_like",) if plan.quick else VOLUMES
+    vols, missing = table_volumes(list(names), plan.sample_n)
+    notes += missing
+    repeats = 1 if plan.quick else plan.repeats_real
+    settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
+    platforms = [name for name, _ in found]
+    renderers = {(name, lanes): Renderer(dev, lanes=lanes) for name, dev in found for lanes in LANES}
+    rows = []
+    for bv in vols:
+        tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
+        for variant in CHOICES:
+            for lanes in LANES:
+                keys = [(name, lanes) for name in platforms]
+                images, errors, results = {}, {}, {}
+                for key in keys:  # warm-up: builds the program, uploads the volume and the tables
+                    try:
+                        results[key] = renderers[key].render(bv.volume, tf, cam, settings, variant)
+                        images[key] = results[key].image
+                    except VolrayError as exc:  # a kernel that does not build or run on one driver: recorded
+                        errors[key] = str(exc)
+                        _log(f"  drivers: {bv.name} {variant} {lanes} lanes on {key[0]} failed: {exc}")
+                times: dict[tuple, list[float]] = {key: [] for key in images}
+                for r in range(repeats):
+                    for key in (keys if r % 2 == 0 else keys[::-1]):  # alternate who goes first
+                        if key in images:
+                            times[key].append(renderers[key].render(bv.volume, tf, cam, settings, variant).kernel_s)
+                first = next((images[k] for k in keys if k in images), None)
+                for key in keys:
+                    row = {"volume": bv.name, "variant": variant, "platform": key[0], "lanes": lanes}
+                    if key in errors:
+                        rows.append({**row, "kernel_s": None, "error": errors[key]})
+                        continue
+                    res = results[key]
+                    rows.append({**row, "kernel_s": statistics.median(times[key]), "times": times[key],
+                                 "max_abs_diff": float(abs(images[key] - first).max()),
+                                 "compared_with": next(k[0] for k in keys if k in images),
+                                 "samples_taken": res.counters["samples_taken"], "layout": res.layout,
+                                 "storage": res.storage["type"],
+                                 "auto_variant": (res.auto or {}).get("variant") if variant == "AUTO" else None})
+                _log(f"  drivers: {bv.name} {variant:4} {lanes} lane(s): " + ", ".join(
+                    f"{k[0]} {statistics.median(times[k]):.4f} s" for k in keys if k in times))
+    for renderer in renderers.values():
+        renderer.release()
+    results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
+               "volumes": [bv.name for bv in vols], "variants": list(CHOICES), "rows": rows,
+               "settings": {**settings.to_dict(), "repeats": repeats, "camera": "Camera.orbit_volume",
+                            "transfer_function": "preset_for",
+                            "timing": "median kernel time from OpenCL profiling events, after one warm-up render; "
+                                      "the drivers alternate which goes first in each round"},
+               "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
+    results["choice"] = choose(results)
+    return results
+
+
+def _geomean(values: list[float]) -> float:
+    return math.exp(sum(math.log(max(v, 1e-9)) for v in values) / len(values))
+
+
+#: The variants the defaults are chosen for: what the panel, the CLI and the render engine's users run.
+CHOSEN_FOR: tuple[str, ...] = ("FAST", "AUTO")
+
+
+def choose(results: dict) -> dict:
+    """The defaults the measurements support: per driver its best lanes, the drivers fastest first.
+
+    Only (volume, variant) cases of :data:`CHOSEN_FOR` that every driver and lane count rendered are
+    compared, so a failure on one driver does not make it look fast, and BVR's 1-lane speed (which
+    nobody renders for speed) does not decide the default.
+
+    Returns
+    -------
+    dict
+        ``drivers``: platform -> ``lanes`` (best), ``geomean_s`` and ``fast_s`` (FAST on
+        :data:`QUOTED_VOLUME`) per lanes; ``order``: platforms by geometric mean at their best
+        lanes; ``cases``: how many (volume, variant) cases the means cover; ``reasons``: one line each.
+    """
+    rows = results["rows"]
+    combos = {(r["platform"], r["lanes"]) for r in rows}
+    by_case: dict[tuple, dict] = {}
+    for r in rows:
+        by_case.setdefault((r["volume"], r["variant"]), {})[(r["platform"], r["lanes"])] = r["kernel_s"]
+    cases = [c for c, got in by_case.items()
+             if c[1] in CHOSEN_FOR and all(got.get(k) is not None for k in combos)]
+    drivers: dict[str, dict] = {}
+    if not cases:
+        return {"drivers": {}, "order": [], "cases": 0, "reasons": ["nothing rendered on every driver"]}
+    quoted = QUOTED_VOLUME if any(c[0] == QUOTED_VOLUME for c in cases) else cases[0][0]
+    for platform in sorted({p for p, _ in combos}):
+        lanes_list = sorted(n for p, n in combos if p == platform)
+        geo = {n: _geomean([by_case[c][(platform, n)] for c in cases]) for n in lanes_list}
+        fast = {n: by_case[(quoted, "FAST")][(platform, n)] for n in lanes_list if (quoted, "FAST") in cases}
+        best = min(lanes_list, key=lambda n: geo[n])
+        if STANDING_LANES in geo and geo[STANDING_LANES] < MARGIN * geo[best]:
+            best = STANDING_LANES  # not clearly beaten
+        drivers[platform] = {"lanes": best, "geomean_s": {str(n): geo[n] for n in lanes_list},
+                             "fast_s": {str(n): fast[n] for n in fast}}
+    at_best = {p: d["geomean_s"][str(d["lanes"])] for p, d in drivers.items()}
+    order = sorted(drivers, key=lambda p: at_best[p])
+    standing = STANDING_DRIVER in at_best and order[0] != STANDING_DRIVER
+    if standing and at_best[STANDING_DRIVER] < MARGIN * at_best[order[0]]:
+        order.remove(STANDING_DRIVER)
+        order.insert(0, STANDING_DRIVER)
+    reasons = []
+    for p in order:
+        d = drivers[p]
+        reasons.append(f"{p}: {d['lanes']} lane{'s' if d['lanes'] > 1 else ''} (geometric mean of "
+                       f"{'/'.join(CHOSEN_FOR)} over {len(cases)} cases: " + ", ".join(
+            f"{n} lane(s) {t:.3f} s" for n, t in d["geomean_s"].items()) + ")")
+    if len(order) > 1:
+        a, b = at_best[order[0]], at_best[order[1]]
+        lead = (f"x{b / a:.2f} faster than {order[1]}" if a <= b else
+                f"{order[1]} is only x{a / b:.2f} faster, within the x{MARGIN:.2f} the times moved by")
+        reasons.append(f"default CPU driver {order[0]}: {lead} at their best lanes")
+    return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
+            "reasons": reasons}
+
+
+def choice_file(results: dict, host: dict) -> dict:
+    """What ``addon/core/opencl/cpu_drivers.json`` holds: the choice and where it was measured."""
+    s = results["settings"]
+    return {"source": "bench/drivers.py", "machine": f"{host.get('cpu')}, {host.get('cores')} logical cores",
+            "date": host.get("date"), "settings": (f"{', '.join(results['volumes'])} at {s['width']}x{s['height']}, step "
+                                                    f"{s['step']}, {', '.join(results['variants'])}, median of "
+                                                    f"{s['repeats']}"),
+            **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "reasons")}}
+
+
+def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
+    """Write :func:`choice_file` where the core reads it (``devices.MEASURED_PATH``)."""
+    from addon.core.opencl.devices import MEASURED_PATH
+
+    path = Path(path or MEASURED_PATH)
+    path.write_text(json.dumps(choice_file(results, host), indent=1) + "\n")
+    return path
+
+
+def _short(platform: str) -> str:
+    return {"Portable Computing Language": "PoCL", "Intel(R) OpenCL": "Intel"}.get(platform, platform)
+
+
+def drivers_md(results: dict) -> str:
+    """Markdown: the heading block, one row per (volume, variant), one column per (driver, lanes)."""
+    rows = results["rows"]
+    combos = sorted({(r["platform"], r["lanes"]) for r in rows})
+    s = results["settings"]
+    devices = list(results["devices"].values())
+    settings = (f"{s['width']}x{s['height']}, step {s['step']} voxel, {s['transfer_function']}, {s['camera']}, "
+                f"{s['timing']} (median of {s['repeats']})")
+    extra = ["Drivers: " + "; ".join(f"{d['platform']} {d['driver']} ({d['version']})" for d in devices),
+             *results.get("notes", [])]
+    host = results.get("host", {})
+    parts = [header("CPU OpenCL drivers: kernel seconds at 1 and 8 rays per work-item", host,
+                    devices[0] if devices else None, settings, extra), ""]
+    head = ["volume", "variant"] + [f"{_short(p)} {n} lane{'s' if n > 1 else ''} s" for p, n in combos] + ["max abs diff"]
+    table = {}
+    for r in rows:
+        table.setdefault((r["volume"], r["variant"]), {})[(r["platform"], r["lanes"])] = r
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(combos) + 1)]
+    for (volume, variant), got in table.items():
+        cells = []
+        for key in combos:
+            r = got.get(key)
+            cells.append("-" if r is None else ("failed" if r["kernel_s"] is None else f"{r['kernel_s']:.4f}"))
+        diff = max((r.get("max_abs_diff") or 0.0) for r in got.values())
+        name = variant + (f" ({got[combos[0]].get('auto_variant')})" if variant == "AUTO" and got.get(combos[0])
+                          and got[combos[0]].get("auto_variant") else "")
+        lines.append(f"| {volume} | {name} | " + " | ".join(cells) + f" | {diff:.1e} |")
+    parts += ["\n".join(lines), "", ("max abs diff: the largest difference of any pixel's premultiplied RGBA "
+                                      "against the first driver's image at the same lanes."), ""]
+    choice = results.get("choice") or {}
+    parts += [f"Choice (geometric mean over the {choice.get('cases', 0)} cases every driver rendered):", ""]
+    parts += [f"- {line}" for line in choice.get("reasons", [])]
+    failures = [r for r in rows if r.get("error")]
+    if failures:
+        parts += ["", "Failures:", ""] + [f"- {r['volume']} {r['variant']} {r['lanes']} lanes on {r['platform']}: "
+                                          f"{r['error'].splitlines()[0]}" for r in failures]
+    return "\n".join(parts) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the part alone: ``out/drivers/drivers.json`` and ``drivers.md``, optionally the core's choice."""
+    import argparse
+    import warnings
+
+    from . import config
+    from .machine import machine
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, one run: checks the pipeline only")
+    parser.add_argument("--out", default="out/drivers", help="folder for drivers.json and drivers.md")
+    parser.add_argument("--save-choice", action="store_true",
+                        help="write the choice to addon/core/opencl/cpu_drivers.json (the defaults follow it)")
+    args = parser.parse_args(argv)
+    # Intel's compiler always reports its vectoriser's remarks: pyopencl would warn on every build
+    warnings.filterwarnings("ignore", message="Non-empty compiler output")
+    plan = config.quick() if args.quick else config.full()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    host = machine()
+    results = drivers(plan, out, None)
+    results["host"] = host
+    (out / "drivers.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "drivers.md").write_text(drivers_md(results))
+    _log(f"drivers: wrote {out}/drivers.json and drivers.md")
+    for line in results["choice"]["reasons"]:
+        _log(f"  {line}")
+    if args.save_choice:
+        if plan.quick:
+            _log("drivers: --quick numbers mean nothing; the choice was not saved")
+        else:
+            _log(f"drivers: saved the choice to {save_choice(results, host)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

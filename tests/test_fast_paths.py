@@ -1,0 +1,175 @@
+"""The cheaper paths of issue 15 change the cost, not the image.
+
+* the gradient volume (kernels/gradient.cl, dense.h's gradient_packet) against six trilinear reads, in each
+  of its storages (packed 10-bit, short4, float4 of raw or of 0..1 values), at the box's faces, with NaN;
+* its fallback when it does not fit, and its reuse;
+* macrocells over the bricks: the same image with fewer jumps;
+* the specular power by squaring against ``pow``, and both against the float64 reference;
+* DELAY (iteration delaying) against RBDV at every threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon.core.bricks import macrocell_visible
+from addon.core.camera import Camera
+from addon.core.metrics import image_error
+from addon.core.opencl.devices import choose_device
+from addon.core.opencl.gradients import plan_gradient
+from addon.core.opencl.renderer import Renderer, shininess_define
+from addon.core.reference import render_reference
+from addon.core.settings import RenderSettings, ShadingSettings
+from addon.core.volume import Volume
+from tests.volumes import TF, shell
+
+S = RenderSettings(width=40, height=40, step=0.5)
+#: Six reads and the gradient volume differ by float rounding only (measured below 3e-6).
+SAME = 1e-5
+
+
+@pytest.fixture(scope="module")
+def device():
+    return choose_device().device
+
+
+@pytest.fixture(scope="module")
+def renderers(device) -> dict[str, Renderer]:
+    return {"volume": Renderer(device), "six": Renderer(device, gradient_volume=False)}
+
+
+def noise(dtype, lo: float, hi: float, n: int = 20, value_range=None, nan: bool = False) -> Volume:
+    """Smooth structure that fills the box up to its faces (where the gradient's clamp matters)."""
+    z, y, x = np.mgrid[:n, :n, :n].astype(np.float64) / (n - 1)
+    field = 0.5 + 0.25 * np.sin(7 * x + 1) * np.cos(5 * y) + 0.25 * np.sin(4 * z + 3 * x)
+    data = lo + (hi - lo) * field
+    if nan:
+        data[n // 2, n // 3, 0] = np.nan
+    return Volume(data.astype(dtype), name=f"noise-{np.dtype(dtype).name}", value_range=value_range)
+
+
+CASES = {
+    "uint8 (packed 10-bit)": (noise(np.uint8, 0, 255), "uint"),
+    "int16 CT (short4)": (noise(np.int16, -1000, 3000), "short4"),
+    "uint16 wide (float4 of raw)": (noise(np.uint16, 0, 60000), "float4"),
+    "float32 (float4 of 0..1)": (noise(np.float32, -2.0, 5.0), "float4"),
+    "windowed uint8 (float4 of 0..1)": (noise(np.uint8, 0, 255, value_range=(60.0, 200.0)), "float4"),
+    "float32 with NaN": (noise(np.float32, 0.0, 1.0, nan=True), "float4"),
+}
+CAMERAS = {
+    "oblique": lambda v: Camera.orbit_volume(v, 30.0, 20.0),
+    "along x": lambda v: Camera.orbit_volume(v, 0.0, 0.0, projection="orthographic"),
+    "grazing": lambda v: Camera.orbit_volume(v, 89.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("cam", sorted(CAMERAS))
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_gradient_volume_equals_six_reads(renderers, case, cam):
+    volume, storage = CASES[case]
+    camera = CAMERAS[cam](volume)
+    with_volume = renderers["volume"].render(volume, TF, camera, S, "BVR")
+    six = renderers["six"].render(volume, TF, camera, S, "BVR")
+    assert with_volume.storage["gradient"]["type"] == storage, with_volume.storage["gradient"]
+    assert "-DGRADIENT_VOLUME=1" in with_volume.build_options and "-DGRADIENT_VOLUME=0" in six.build_options
+    assert six.image[..., 3].max() > 0.05, "the view must see something"
+    assert np.abs(with_volume.image - six.image).max() <= SAME
+
+
+def test_gradient_volume_matches_the_float64_reference(renderers):
+    volume = noise(np.uint8, 0, 255)
+    camera = CAMERAS["oblique"](volume)
+    image = renderers["volume"].render(volume, TF, camera, S, "BVR").image
+    table = TF.step_table(volume.value_range, S.step / TF.unit_step)
+    ref = render_reference(volume, table, camera.basis(S.width, S.height), S).image
+    assert image_error(image, ref)["max_abs_error"] < 2e-4
+
+
+def test_a_gradient_volume_too_large_falls_back_to_six_reads_and_says_so(device, renderers):
+    volume = noise(np.uint8, 0, 255, n=32)  # values 32 KiB, gradient volume 128 KiB
+    small = Renderer(device, max_alloc_bytes=64 * 1024)
+    camera = CAMERAS["oblique"](volume)
+    result = small.render(volume, TF, camera, S, "FAST")
+    assert result.storage["gradient"]["type"] is None
+    assert any("six reads" in note for note in result.notes), result.notes
+    assert "-DGRADIENT_VOLUME=0" in result.build_options
+    assert small.gradient_builds == 0
+    base = renderers["volume"].render(volume, TF, camera, S, "FAST").image
+    assert np.abs(result.image - base).max() <= SAME
+
+
+def test_the_gradient_volume_is_built_once_per_volume(device):
+    renderer = Renderer(device)
+    volume = shell(24)
+    for variant in ("BVR", "TVS", "FAST", "BVR"):
+        renderer.render(volume, TF, Camera.orbit_volume(volume), S, variant)
+    assert renderer.gradient_builds == 1
+    renderer.render(shell(20), TF, Camera.orbit_volume(volume), S, "BVR")
+    assert renderer.gradient_builds == 2
+
+
+def test_gradient_storage_plan():
+    small = 1 << 30
+    assert plan_gradient({"type": "uchar", "windowed": False, "raw_span": 255}, 10, small, small).cl_type == "uint"
+    assert plan_gradient({"type": "short", "windowed": False, "raw_span": 4095}, 10, small, small).cl_type == "short4"
+    assert plan_gradient({"type": "ushort", "windowed": False, "raw_span": 40000}, 10, small, small).raw
+    windowed = plan_gradient({"type": "uchar", "windowed": True, "raw_span": 255}, 10, small, small)
+    assert (windowed.cl_type, windowed.raw) == ("float4", False)
+    too_big = plan_gradient({"type": "float", "windowed": False}, 1 << 20, 1 << 30, 1 << 22)  # a quarter: 1 MiB
+    assert too_big.cl_type is None and "six reads" in too_big.reason
+
+
+# ---------------------------------------------------------------- macrocells
+def test_macrocell_flags_are_any_of_their_bricks():
+    visible = np.zeros((5, 6, 9), np.uint8)
+    visible[4, 0, 8] = 1  # in the last, partial macrocell of every axis
+    visible[1, 2, 3] = 1
+    coarse = macrocell_visible(visible, 4)
+    assert coarse.shape == (2, 2, 3)
+    assert coarse[1, 0, 2] == 1 and coarse[0, 0, 0] == 1 and coarse.sum() == 2
+
+
+@pytest.mark.parametrize("variant", ["ESS", "FAST"])
+def test_macrocells_jump_further_for_the_same_image(device, variant):
+    volume = shell(64, radius=0.12, thickness=2.0)  # a small ball in a large empty box
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    settings = S.with_(brick=4)
+    coarse = Renderer(device).render(volume, TF, camera, settings, variant)
+    bricks = Renderer(device, macrocells=False).render(volume, TF, camera, settings, variant)
+    assert np.array_equal(coarse.image, bricks.image)
+    assert coarse.image[..., 3].max() > 0.01
+    assert 0 < coarse.counters["bricks_skipped"] < 0.6 * bricks.counters["bricks_skipped"], \
+        (coarse.counters, bricks.counters)
+
+
+# ---------------------------------------------------------------- specular power
+def test_integer_shininess_is_taken_by_squaring():
+    assert shininess_define(32.0) == 32 and shininess_define(1) == 1
+    assert shininess_define(20.5) == 0 and shininess_define(0.0) == 0 and shininess_define(4096) == 0
+
+
+@pytest.mark.parametrize("shininess", [32.0, 7.0, 20.5])
+def test_specular_power_matches_the_reference(renderers, shininess):
+    volume = shell(24)
+    settings = S.with_(shading=ShadingSettings(specular=0.6, shininess=shininess))
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    result = renderers["volume"].render(volume, TF, camera, settings, "BVR")
+    assert f"-DSHININESS_INT={shininess_define(shininess)}" in result.build_options
+    table = TF.step_table(volume.value_range, settings.step / TF.unit_step)
+    ref = render_reference(volume, table, camera.basis(S.width, S.height), settings).image
+    assert image_error(result.image, ref)["max_abs_error"] < 2e-4
+
+
+# ---------------------------------------------------------------- iteration delaying
+@pytest.mark.parametrize("lanes_waiting", [1, 3, 8])
+def test_delay_renders_rbdvs_image_at_every_threshold(device, lanes_waiting):
+    renderer = Renderer(device, lanes=8, delay_lanes=lanes_waiting)
+    volume = shell(32)
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    rbdv = renderer.render(volume, TF, camera, S, "RBDV")
+    delay = renderer.render(volume, TF, camera, S, "DELAY")
+    assert f"-DDELAY_LANES={lanes_waiting}" in delay.build_options
+    assert np.array_equal(delay.image, rbdv.image)
+    for counter in ("samples_taken", "samples_shaded"):
+        assert delay.counters[counter] == rbdv.counters[counter]
