@@ -125,16 +125,18 @@ def bricks_in_view(basis: RayBasis, volume: Volume, brick: int, grid_shape: tupl
     bz, by, bx = grid_shape
     spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
     edges = [np.minimum(np.arange(n + 1) * brick, size) - 0.5 for n, size in zip((bx, by, bz), volume.shape_xyz)]
-    lo = np.stack(np.meshgrid(edges[0][:-1], edges[1][:-1], edges[2][:-1], indexing="ij"), -1)
-    hi = np.stack(np.meshgrid(edges[0][1:], edges[1][1:], edges[2][1:], indexing="ij"), -1)
-    corners = np.stack([np.where(np.array(bits, bool), hi, lo) for bits in np.ndindex(2, 2, 2)], axis=-2)
-    world = corners * spacing + origin  # (bx, by, bz, 8, 3)
-    u, v, depth = project(basis, world)
-    behind = np.zeros(u.shape[:-1], bool)
+    # Neighbouring bricks share corners: project the lattice of brick corners once (8x fewer points
+    # than brick by brick), then take each brick's extremes over its eight lattice neighbours.
+    lattice = np.stack(np.meshgrid(*edges, indexing="ij"), -1)  # (bx + 1, by + 1, bz + 1, 3)
+    u, v, depth = project(basis, lattice * spacing + origin)
+    corners = [(slice(i, i + bx), slice(j, j + by), slice(k, k + bz)) for i, j, k in np.ndindex(2, 2, 2)]
+    behind = np.zeros((bx, by, bz), bool)
     if not basis.orthographic:
-        behind = (depth <= 0).any(axis=-1)
+        behind = np.logical_or.reduce([depth[c] <= 0 for c in corners])
         u, v = np.where(depth > 0, u, 0.0), np.where(depth > 0, v, 0.0)
-    inside = (u.max(-1) >= -1) & (u.min(-1) <= 1) & (v.max(-1) >= -1) & (v.min(-1) <= 1)
+    u_max, u_min = np.maximum.reduce([u[c] for c in corners]), np.minimum.reduce([u[c] for c in corners])
+    v_max, v_min = np.maximum.reduce([v[c] for c in corners]), np.minimum.reduce([v[c] for c in corners])
+    inside = (u_max >= -1) & (u_min <= 1) & (v_max >= -1) & (v_min <= 1)
     return (inside | behind).transpose(2, 1, 0)
 
 
