@@ -6,10 +6,10 @@ samples per second is the best a ray caster that reads every sample can do on
 the device; :func:`fractions` sets each variant's samples per second (per
 sample actually taken, the ``samples_taken`` counter) against it.
 
-A shaded sample reads the volume seven times (the sample and six gradient
-neighbours), so a variant that shades every sample cannot pass about 1/7 of
-the limit per sample taken; the report also gives the fraction per
-trilinear read, ``samples_taken + 6 * samples_shaded``, which can approach 1.
+A shaded sample makes more trilinear reads than the sample: one of the gradient
+volume on the dense layout (``-DGRADIENT_VOLUME=1``), six neighbours otherwise,
+so the report also gives the fraction per trilinear read,
+``samples_taken + k * samples_shaded`` with that k.
 """
 
 from __future__ import annotations
@@ -120,7 +120,8 @@ def fractions(runs: list[dict], limit_per_s: float) -> list[dict]:
         if not t:
             continue
         per_taken = row["samples_taken"] / t
-        reads = row["samples_taken"] + 6 * row["samples_shaded"]
+        extra = 1 if "-DGRADIENT_VOLUME=1" in row.get("build_options", []) else 6  # reads per shading
+        reads = row["samples_taken"] + extra * row["samples_shaded"]
         out.append({"volume": row["volume"], "variant": row["variant"], "parallel_s": t,
                     "samples_taken": row["samples_taken"], "samples_shaded": row["samples_shaded"],
                     "samples_per_s": per_taken, "fraction_per_sample": per_taken / limit_per_s,

@@ -150,8 +150,8 @@ def limit_md(li: dict, single: dict | None) -> str:
                      _f(m["samples_per_s"] / 1e6, 1), ""])
     parts += [_table(["volume", "mode", "kernel s", "M samples/s", ""], rows), "",
               "### Each variant against the limit", "",
-              ("Per sample taken (the issue's measure; a shaded sample reads the volume 7 times, so shading "
-              "variants cannot pass about 1/7) and per trilinear read (`taken + 6 x shaded`)."), ""]
+              ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
+               "sample also reads the gradient volume once, k = 1, or six neighbours where there is none)."), ""]
     rows = [[f["volume"], f["variant"], _f(f["parallel_s"], 4), _f(f["samples_per_s"] / 1e6, 1),
              _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3)]
             for v in li["volumes"] for f in v["fractions"]]
