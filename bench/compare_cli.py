@@ -1,6 +1,6 @@
 """``make compare``: Volray against VTK on any volume files, with the benchmark's matched settings.
 
-    python -m bench.compare_cli VOLUME... [--out out/compare] [--rounds 3] [--size 512] [--step 0.5]
+    python -m bench.compare_cli VOLUME... [--out out/compare] [--rounds 7] [--size 512] [--step 0.5]
 
 Runs in ``.venv-bench`` (VTK, pyopencl, PoCL and the readers' libraries).  A
 VOLUME is anything ``volray render`` reads (``addon/core/cli.py``: files,
@@ -41,7 +41,8 @@ def build_parser() -> cli.OneLineParser:
     parser.add_argument("--out", default="out/compare", help="output folder (default out/compare)")
     parser.add_argument("--size", type=int, default=512, help="image edge in pixels (default 512, the benchmark's)")
     parser.add_argument("--step", type=float, default=0.5, help="sampling step in voxels (default 0.5)")
-    parser.add_argument("--rounds", type=int, default=3, help="timed rounds per variant (default 3)")
+    parser.add_argument("--rounds", type=int, default=7,
+                        help="timed rounds per variant (default 7: VTK's own time is bimodal, 0.23 or 0.39 s on the abdomen CT)")
     parser.add_argument("--reader-python", default=None,
                         help="a Python with an OpenVDB module, to read .vdb files in (make compare: .venv's)")
     return parser

@@ -49,7 +49,7 @@ class Plan:
     cycles_size: int = 512
     cycles_samples: int = 16
     cycles_repeats: int = 1
-    vtk_repeats: int = 3  # rounds of the alternation (VTK, FAST, AUTO), and of each other variant
+    vtk_repeats: int = 7  # rounds of the alternation (VTK, FAST, AUTO), and of each other variant: VTK is bimodal
     # sparse
     sparse_edge: int = 1024
     sparse_voxels: float = 20e6

@@ -23,6 +23,8 @@ from .volumes import table_volumes
 
 #: Lanes that must wait before a packet shades (8-lane packets: 1 is RBDV's own rule).
 THRESHOLDS: tuple[int, ...] = (1, 2, 4, 8)
+#: Ratios within this of 1 are no measured difference (repeated runs moved by about 5%).
+NOISE = 1.05
 
 
 def delay(plan: Plan, out: Path, device) -> dict:
@@ -79,10 +81,14 @@ def delay_md(d: dict) -> str:
                  f"{r['rbdv_s']:.4f}"]
         cells += [f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" for x in r["delay"]]
         lines.append("| " + " | ".join(cells) + " |")
-    best = [max(r["delay"], key=lambda x: x["rbdv_over_delay"] or 0) for r in d["rows"]]
-    verdict = ("delaying pays on " + ", ".join(f"{r['volume']} (x{b['rbdv_over_delay']:.2f} at {b['lanes_waiting']})"
-                                              for r, b in zip(d["rows"], best) if (b["rbdv_over_delay"] or 0) > 1.02)
-               or "delaying pays on no volume")
+    # One waiting lane is RBDV's own rule (shade as soon as any lane wants it): only larger thresholds
+    # delay, and a ratio within NOISE of 1 is no measured difference.
+    delayed = [[x for x in r["delay"] if x["lanes_waiting"] > 1] for r in d["rows"]]
+    best = [max(xs, key=lambda x: x["rbdv_over_delay"] or 0) if xs else None for xs in delayed]
+    paid = [f"{r['volume']} (x{b['rbdv_over_delay']:.2f} at {b['lanes_waiting']} lanes)"
+            for r, b in zip(d["rows"], best) if b and (b["rbdv_over_delay"] or 0) > NOISE]
+    verdict = ("delaying pays on " + ", ".join(paid)) if paid else (
+        f"delaying (2 or more waiting lanes) pays on no volume by more than x{NOISE:.2f}")
     why = ("On CPU packets the shading branch costs the same whatever number of lanes take it, and a lane that "
            "holds its sample leaves its slot idle in the sampling that follows; the more lanes must wait, the "
            "more sampling runs under-filled. A GPU warp of 32 pays for divergence the same way, so the same "

@@ -40,7 +40,7 @@ def shape_text(t1: dict, single: dict | None = None) -> list[str]:
     lines = []
     wins = [f"{name} ({THESIS_ROLE.get(name, name)}, EVIC {p['evic']:.2f}): **{p['fastest']}**" for name, p in per.items()]
     lines.append("- **Which variant wins.** Thesis: ESS on all three volumes (GPU 0.11, 0.11, 0.03 s). Here, the "
-                 "fastest of the six on each volume: " + "; ".join(wins) + ".")
+                 "fastest of the variants on each volume: " + "; ".join(wins) + ".")
     orders = []
     for name, p in per.items():
         role = THESIS_ROLE.get(name, "").replace(" (sample)", "")

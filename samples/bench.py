@@ -28,6 +28,7 @@ smoke test.
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib.util
 import json
 import os
@@ -91,8 +92,25 @@ def run_single(args, out: Path) -> None:
     subprocess.run(cmd, env=env, check=True)
 
 
+def isolate_blender_user_dir() -> None:
+    """Give every part's bpy (this process and its children) a scratch user folder, before any bpy import.
+
+    Whichever part imports bpy first would otherwise use the user's own Blender folder, and enabling
+    Volray there installs its bundled wheels into ``~/.config/blender/<v>/extensions/.local``, where the
+    next run's bpy then finds a pyopencl without PoCL beside it.
+    """
+    if "BLENDER_USER_RESOURCES" not in os.environ and "bpy" not in sys.modules:
+        import shutil
+        import tempfile
+
+        folder = tempfile.mkdtemp(prefix="volray-bench-user-")
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        os.environ["BLENDER_USER_RESOURCES"] = folder
+
+
 def main(argv: list[str]) -> int:
     args = parse(argv)
+    isolate_blender_user_dir()
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     plan = cfg.quick() if args.quick else cfg.full()
