@@ -141,6 +141,7 @@ def test_macrocells_jump_further_for_the_same_image(device, variant):
     assert coarse.image[..., 3].max() > 0.01
     assert 0 < coarse.counters["bricks_skipped"] < 0.6 * bricks.counters["bricks_skipped"], \
         (coarse.counters, bricks.counters)
+    assert (coarse.counters["macrocell_bricks"], bricks.counters["macrocell_bricks"]) == (4, 1)
 
 
 # ---------------------------------------------------------------- specular power

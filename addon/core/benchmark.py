@@ -173,8 +173,12 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
                    **{k: result.counters[k] for k in ("samples_taken", "samples_shaded", "bricks_skipped",
                                                       "rays_terminated", "rays_launched")},
                    "storage": result.storage["type"], "layout": result.layout,
+                   "gradient": result.storage.get("gradient"),
                    "build_options": result.build_options,
                    "rect": list(result.rect)}
+            for note in result.notes:  # a fallback (six gradient reads) qualifies the numbers
+                if note not in results["notes"]:
+                    results["notes"].append(note)
             if result.auto is not None:
                 row["auto"] = result.auto
             if reference is not None:

@@ -531,7 +531,8 @@ class Renderer:
             counters.update(bricks_visible=int(visible[:stored].sum()), bricks_total=volume.box_bricks,
                             bricks_stored=stored)
         else:
-            counters.update(bricks_visible=int(visible.sum()), bricks_total=int(visible.size))
+            counters.update(bricks_visible=int(visible.sum()), bricks_total=int(visible.size),
+                            macrocell_bricks=1 << self.macrocell_log2)  # bricks per macrocell edge (1: none)
         return RenderResult(image=image, variant=variant, counters=counters, kernel_s=kernel_s, wall_s=wall_s,
                             device=self.info["name"], build_options=list(built.options), storage=storage,
                             rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None,
