@@ -174,3 +174,20 @@ def test_delay_renders_rbdvs_image_at_every_threshold(device, lanes_waiting):
     assert np.array_equal(delay.image, rbdv.image)
     for counter in ("samples_taken", "samples_shaded"):
         assert delay.counters[counter] == rbdv.counters[counter]
+
+
+def test_a_gradient_volume_that_fails_to_build_falls_back_to_six_reads(device, monkeypatch):
+    from addon.core.errors import KernelBuildError
+    from addon.core.opencl import renderer as renderer_module
+
+    def refuse(*args, **kwargs):
+        raise KernelBuildError("building gradient.cl failed: a compiler that refuses it")
+
+    monkeypatch.setattr(renderer_module, "build_gradient", refuse)
+    volume = shell(24)
+    camera = Camera.orbit_volume(volume)
+    result = Renderer(device).render(volume, TF, camera, S, "FAST")
+    assert result.storage["gradient"]["type"] is None and "-DGRADIENT_VOLUME=0" in result.build_options
+    assert any("refuses it" in note for note in result.notes)
+    six = Renderer(device, gradient_volume=False).render(volume, TF, camera, S, "FAST")
+    assert np.array_equal(result.image, six.image)

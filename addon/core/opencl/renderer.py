@@ -23,7 +23,7 @@ import numpy as np
 from .. import auto
 from ..bricks import brick_ranges, device_value_error, macrocell_visible, slot_ranges, visible_bricks
 from ..camera import Camera, box_footprint
-from ..errors import DeviceError, SettingsError, VolrayError
+from ..errors import DeviceError, KernelBuildError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
@@ -365,9 +365,9 @@ class Renderer:
                 buf, seconds = build_gradient(self.cl, self.context, self.queue, self.programs, vol_buf, storage,
                                               volume.shape_xyz, scale, offset, plan, PARAMS_DTYPE)
                 self.gradient_builds += 1
-            except self.cl.Error as exc:  # out of memory on a busy device: shade from six reads instead
-                plan = GradientPlan(None, False, 0, f"building the gradient volume failed ({exc}): six reads per "
-                                    "shaded sample")
+            except (self.cl.Error, KernelBuildError) as exc:  # out of memory, or a compiler that refuses it
+                plan = GradientPlan(None, False, 0, f"building the gradient volume failed ({str(exc)[:300]}): six "
+                                    "reads per shaded sample")
         if plan.cl_type is None:
             log.info("%s: %s", volume.name, plan.reason)
         storage["gradient"] = {"type": plan.cl_type, "bytes": plan.nbytes, "build_s": seconds, "reason": plan.reason}
