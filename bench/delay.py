@@ -79,7 +79,8 @@ def delay_md(d: dict) -> str:
     for r in d["rows"]:
         cells = [r["volume"], str(r["counters"]["samples_taken"]), str(r["counters"]["samples_shaded"]),
                  f"{r['rbdv_s']:.4f}"]
-        cells += [f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" for x in r["delay"]]
+        cells += [f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" if x["rbdv_over_delay"] else
+                  f"{x['kernel_s']:.4f}" for x in r["delay"]]
         lines.append("| " + " | ".join(cells) + " |")
     # One waiting lane is RBDV's own rule (shade as soon as any lane wants it): only larger thresholds
     # delay, and a ratio within NOISE of 1 is no measured difference.

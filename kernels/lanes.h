@@ -128,11 +128,15 @@ VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i
     vf ty = region_exit_packet(k->oy, k->dy, k->iy, r->y, r->size);
     vf tz = region_exit_packet(k->oz, k->dz, k->iz, r->z, r->size);
     vf t = vmin(tx, vmin(ty, tz));
-    vf steps = (t - k->t0) / P->origin.w - 0.5f - 1e-3f;
+    /* t and the sample positions round with the eye's distance, not the box's size: beyond the
+     * thousandth of a step, give back a few ulps of t (in steps) so a far camera never loses a sample. */
+    vf margin = 1e-3f + 1e-6f * (t + k->t0) / P->origin.w;
+    vf steps = (t - k->t0) / P->origin.w - 0.5f - margin;
     steps = vmin(steps, (vf)((float)P->dims.w));   /* past the last sample anyway; keeps the int exact */
     vi next = TO_VI(steps);
     next = TO_VF(next) < steps ? next + 1 : next;  /* ceil; negative values never exceed i + 1 */
     next = next > i + 1 ? next : i + 1;
+    next = steps == steps ? next : i + 1;         /* a NaN exit (0 * inf at a denormal direction): one step */
     return m ? next : i;
 }
 

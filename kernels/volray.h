@@ -264,14 +264,15 @@ VR_INLINE float region_exit(float o, float d, float lo, float size)
 
 /* First sample index past the cube [lo, lo + size) of index space, never going backwards
  * (a sample inside the region is past it only once the ray has left it).  A thousandth of a
- * step is given back, so float rounding at the face can only add a sample, never skip one. */
+ * step, and a millionth of the exit's distance from the eye (positions round with it), are given
+ * back, so float rounding at the face can only add a sample, never skip one. */
 VR_INLINE int skip_region(const Params *P, float3 lo, float size, float3 o_idx, float3 d_idx, float t0, int i)
 {
     float tx = region_exit(o_idx.x, d_idx.x, lo.x, size);
     float ty = region_exit(o_idx.y, d_idx.y, lo.y, size);
     float tz = region_exit(o_idx.z, d_idx.z, lo.z, size);
     float t = VR_MIN(tx, VR_MIN(ty, tz));
-    float steps = (t - t0) / P->origin.w - 0.5f - 1e-3f;
+    float steps = (t - t0) / P->origin.w - 0.5f - (1e-3f + 1e-6f * (t + t0) / P->origin.w);
     int next = (int)steps;
     next += (float)next < steps;              /* ceil; negative values never exceed i + 1 */
     return VR_MAX(i + 1, next);

@@ -330,7 +330,7 @@ class Renderer:
                     f"volume '{volume.name}' ({what}) needs {nbytes / 2**20:.1f} MiB on the device for {label} but "
                     f"{self.info['name']} allows {limit / 2**20:.1f} MiB per buffer: downsample on import, crop, "
                     "or pick another device")
-        self._volume = None  # release the old buffers before allocating the new ones
+        self._volume = self._gradient = None  # release the old buffers before allocating the new ones
         mf = cl.mem_flags
         try:
             buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
