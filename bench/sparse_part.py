@@ -76,12 +76,15 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
     import resource
 
     from addon.core.camera import Camera
-    from addon.core.opencl.devices import choose_device
+    from addon.core.opencl.devices import choose_device, import_pyopencl
     from addon.core.opencl.renderer import Renderer
     from addon.core.settings import RenderSettings
     from addon.core.transfer import preset_for
     from addon.core.vdb_io import openvdb_module, read_vdb
 
+    # pyopencl first: once bpy is imported, a Blender user folder where Volray is installed puts its
+    # bundled pyopencl (without PoCL beside it) ahead of this environment's on sys.path.
+    import_pyopencl()
     openvdb_module()  # import bpy/OpenVDB before the clock: Blender has them loaded already
     baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     t0 = time.perf_counter()

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bricks import visible_bricks
+from .bricks import macrocell_visible, visible_bricks
 from .camera import RayBasis, project
 from .volume import Volume
 
@@ -45,6 +45,8 @@ TRANSPARENT_LIMIT = 0.05
 #: Coarse bricks are taken while their occupancy is within this of the fine ones'.
 COARSE_SLACK = 0.01
 BRICK_CHOICES = (4, 8, 16)
+#: The brick size the frustum test projects (the others' flags are derived from it).
+PROJECTED = 8
 #: The sparse layout is taken below this fraction of stored bricks ...
 SPARSE_OCCUPANCY = 0.25
 #: ... in boxes of at least this many voxels (about 320^3); smaller boxes render faster dense.
@@ -160,10 +162,17 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
     if volume.layout == "sparse":
         return _choose_sparse(volume, table, ranges_for(8), exact, value_error)
     measured: dict = {}
+    # Per render only the view changes: the visibility per brick size is kept per transfer function, and
+    # the frustum is tested once, on bricks of PROJECTED voxels (this runs before every viewport frame): a
+    # coarser brick is in view when one of its parts is, a finer one when its parent is (conservative).
+    table_key = _table_key(table)
+    view = None
     for brick in BRICK_CHOICES:
-        ranges = ranges_for(brick)
-        visible = visible_bricks(ranges, table, exact, value_error).astype(bool)
-        in_view = bricks_in_view(basis, volume, brick, visible.shape)
+        visible = _memo(("visible", volume.content_key(), table_key, brick, exact, value_error),
+                        lambda b=brick: visible_bricks(ranges_for(b), table, exact, value_error).astype(bool))
+        if view is None:
+            view = bricks_in_view(basis, volume, PROJECTED, tuple(-(-n // PROJECTED) for n in volume.data.shape))
+        in_view = _regrid(view, PROJECTED, brick, visible.shape)
         seen = int(in_view.sum())
         measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
         measured[f"bricks_in_view_{brick}"] = seen
@@ -224,6 +233,16 @@ def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, v
 #: What AUTO measured of a (volume, table): it does not depend on the view, so a viewport or an animation
 #: that only moves the camera measures once.
 _MEMO: dict[tuple, object] = {}
+
+
+def _regrid(in_view: np.ndarray, size: int, brick: int, shape: tuple[int, int, int]) -> np.ndarray:
+    """In-view flags of ``size``-voxel bricks as flags of ``brick``-voxel bricks of ``shape``."""
+    if brick == size:
+        return in_view
+    if brick > size:  # any of its parts
+        return macrocell_visible(in_view, brick // size).astype(bool)[:shape[0], :shape[1], :shape[2]]
+    f = size // brick  # its parent's flag
+    return np.repeat(np.repeat(np.repeat(in_view, f, 0), f, 1), f, 2)[:shape[0], :shape[1], :shape[2]]
 
 
 def _memo(key: tuple, compute):
