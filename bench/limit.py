@@ -21,7 +21,7 @@ import numpy as np
 
 from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
-from addon.core.opencl.programs import PROGRAMS
+from addon.core.opencl.programs import PROGRAMS, launch
 from addon.core.opencl.renderer import Renderer, choose_storage, make_params
 from addon.core.settings import RenderSettings
 from addon.core.transfer import LUT_SIZE
@@ -97,10 +97,9 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
         global_size = (-(-packets // local[0]) * local[0], -(-rh // local[1]) * local[1])
     times = []
     for i in range(repeats + 1):  # the first launch warms caches and page mappings: not timed
-        event = cl.enqueue_nd_range_kernel(queue, kernel, global_size, local)
-        event.wait()
+        seconds = launch(cl, queue, kernel, global_size, local)
         if i:
-            times.append((event.profile.end - event.profile.start) * 1e-9)
+            times.append(seconds)
     counts = np.empty((rh, rw, 4), dtype=np.int32)
     cl.enqueue_copy(queue, counts, counters)
     queue.finish()

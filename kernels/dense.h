@@ -22,16 +22,6 @@ VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index,
     return g;
 }
 
-/* Lane-wise gather of voxels, mapped to 0..1. */
-VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
-{
-    uvi i;
-    uvf r;
-    i.v = index;
-    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
-    return r.v;
-}
-
 /* The cell of a clamp-to-edge trilinear read (see sample_at): the index of its lower corner,
  * the strides to the other corners (0 at the box's last voxel) and the weights. */
 typedef struct { vi b, sx, sy, sz; vf wx, wy, wz; } Cell;

@@ -102,6 +102,17 @@ VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
 /* The region empty space skipping tests for each lane: lower corner and edge in index coordinates. */
 typedef struct { vf x, y, z, size; } Region;
 
+/* Lane-wise gather of stored values (box voxels or slot values), mapped to 0..1: what both layouts
+ * read their trilinear corners with. */
+VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
+{
+    uvi i;
+    uvf r;
+    i.v = index;
+    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
+    return r.v;
+}
+
 /* Where the voxels are: the dense box or the sparse atlas.  Each header defines
  * Grid, sample_packet (the trilinear read) and region_packet (the region a point
  * lies in for empty space skipping, and whether it is visible). */
@@ -111,17 +122,21 @@ typedef struct { vf x, y, z, size; } Region;
 #include "dense.h"
 #endif
 
-/* Exit distance of one axis of each lane's region (inf when the ray is parallel to it), as
- * region_exit, with the division replaced by the packet's inverse direction: a few ulps, far inside
- * the thousandth of a step that skip_region gives back. */
+/* Exit distance of one axis of each lane's region [lo, lo + size) (inf when the ray is parallel to
+ * it), with the packet's inverse direction instead of a division: a few ulps, far inside the margin
+ * skip_packet gives back. */
 VR_INLINE vf region_exit_packet(vf o, vf d, vf inv, vf lo, vf size)
 {
     vf face = d > 0.0f ? lo + size : lo;
     return d == 0.0f ? (vf)(INFINITY) : (face - o) * inv;
 }
 
-/* Next sample index of every lane in mask m past its region (see skip_region), on whole vectors:
- * the jump of empty space skipping costs a handful of vector operations, not a division per lane. */
+/* Next sample index of every lane in mask m past its region, on whole vectors (the jump of empty
+ * space skipping costs a handful of vector operations, not a division per lane): the first sample
+ * past the cube of index space, never going backwards (a sample inside the region is past it only
+ * once the ray has left it).  A thousandth of a step, and a millionth of the exit's distance from the
+ * eye (positions round with it), are given back, so float rounding at the face can only add a
+ * sample, never skip one. */
 VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i, vi m)
 {
     vf tx = region_exit_packet(k->ox, k->dx, k->ix, r->x, r->size);

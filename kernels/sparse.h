@@ -47,16 +47,6 @@ VR_INLINE vi slot_packet(const Grid *G, const Params *P, vi gx, vi gy, vi gz, vi
     return in_cell ? -e - 1 : entry;
 }
 
-/* Lane-wise gather of slot values, mapped to 0..1. */
-VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
-{
-    uvi i;
-    uvf r;
-    i.v = index;
-    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
-    return r.v;
-}
-
 /* Clamp-to-edge trilinear read of a packet of points: the same clamp, weights and
  * arithmetic as dense.h, the corners read from the slot of floor(p).  Stored voxels
  * beyond the box hold the nearest box voxel, so no edge stride is needed. */

@@ -255,29 +255,6 @@ VR_INLINE void to_index(const Params *P, float3 o, float3 d, float3 *o_idx, floa
     *d_idx = d / P->spacing.xyz;
 }
 
-/* Exit distance of one axis of a region [lo, lo + size) (inf when the ray is parallel to it). */
-VR_INLINE float region_exit(float o, float d, float lo, float size)
-{
-    if (d == 0.0f) return INFINITY;
-    return ((d > 0.0f ? lo + size : lo) - o) / d;
-}
-
-/* First sample index past the cube [lo, lo + size) of index space, never going backwards
- * (a sample inside the region is past it only once the ray has left it).  A thousandth of a
- * step, and a millionth of the exit's distance from the eye (positions round with it), are given
- * back, so float rounding at the face can only add a sample, never skip one. */
-VR_INLINE int skip_region(const Params *P, float3 lo, float size, float3 o_idx, float3 d_idx, float t0, int i)
-{
-    float tx = region_exit(o_idx.x, d_idx.x, lo.x, size);
-    float ty = region_exit(o_idx.y, d_idx.y, lo.y, size);
-    float tz = region_exit(o_idx.z, d_idx.z, lo.z, size);
-    float t = VR_MIN(tx, VR_MIN(ty, tz));
-    float steps = (t - t0) / P->origin.w - 0.5f - (1e-3f + 1e-6f * (t + t0) / P->origin.w);
-    int next = (int)steps;
-    next += (float)next < steps;              /* ceil; negative values never exceed i + 1 */
-    return VR_MAX(i + 1, next);
-}
-
 VR_INLINE void write_pixel(const Params *P, __global float4 *out, __global int4 *counters,
                         int gx, int gy, Accum a, int4 count)
 {

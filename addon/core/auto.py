@@ -177,22 +177,13 @@ def choose(volume, table: np.ndarray, basis: RayBasis, ranges_for, exact: bool =
         measured[f"occupancy_{brick}"] = float(visible[in_view].sum() / seen) if seen else 0.0
         measured[f"bricks_in_view_{brick}"] = seen
         measured[f"bricks_total_{brick}"] = int(visible.size)
-    transparent, opacity = _memo(("dense", volume.content_key(), _table_key(table)),
+    transparent, opacity = _memo(("dense", volume.content_key(), table_key),
                                  lambda: _value_statistics(volume, table))
     measured["transparent_fraction"] = transparent
     measured["mean_opacity"] = opacity
-    reasons = []
     occ4, occ8, occ16 = measured["occupancy_4"], measured["occupancy_8"], measured["occupancy_16"]
-    if occ8 < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
-        variant = "FAST"
-        if occ8 < OCCUPANCY_LIMIT:
-            reasons.append(f"{occ8:.0%} of the bricks in view are visible: empty space skipping pays")
-        if transparent > TRANSPARENT_LIMIT:
-            reasons.append(f"{transparent:.0%} of the voxels are transparent: transparent voxel skipping pays")
-    else:
-        variant = "ERT"
-        reasons.append(f"{occ8:.0%} of the bricks in view are visible and {transparent:.0%} of the voxels "
-                       "transparent: nothing to skip, so no brick lookups or branches")
+    variant, reasons = _skipping(occ8, transparent, f"{occ8:.0%} of the bricks in view are visible",
+                                 "empty space skipping pays", f"{transparent:.0%} of the voxels")
     # Measured (PoCL, 2-core Xeon, FAST, 512^2, macrocells on): 4-voxel bricks 0.062 s against 0.074 s with 8
     # and 0.089 s with 16 on the engine CT, 0.389 / 0.400 / 0.418 s on the abdomen CT.  Coarse bricks are
     # taken only when they skip practically as much.
@@ -214,18 +205,9 @@ def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, v
     measured = {"visible_voxel_fraction": fraction, "stored_bricks": stored, "box_bricks": volume.box_bricks,
                 "stored_bricks_visible": int(visible[:stored].sum()), "transparent_fraction": transparent,
                 "mean_opacity": opacity}
-    reasons = []
-    if fraction < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
-        variant = "FAST"
-        if fraction < OCCUPANCY_LIMIT:
-            reasons.append(f"{fraction:.1%} of the box's voxels lie in visible bricks: empty space skipping pays, "
-                           "a brick or a whole invisible cell at a time")
-        if transparent > TRANSPARENT_LIMIT:
-            reasons.append(f"{transparent:.0%} of the voxels are transparent: transparent voxel skipping pays")
-    else:
-        variant = "ERT"
-        reasons.append(f"{fraction:.0%} of the voxels lie in visible bricks and {transparent:.0%} are transparent: "
-                       "nothing to skip, so no brick lookups or branches")
+    variant, reasons = _skipping(fraction, transparent, f"{fraction:.1%} of the box's voxels lie in visible bricks",
+                                 "empty space skipping pays, a brick or a whole invisible cell at a time",
+                                 f"{transparent:.0%} of the voxels")
     reasons.append(f"early termination on: mean opacity per step {opacity:.3f} of the non-transparent voxels")
     return AutoChoice(variant=variant, brick=8, measured=measured, reasons=reasons, layout="sparse")
 
@@ -233,6 +215,17 @@ def _choose_sparse(volume, table: np.ndarray, ranges: np.ndarray, exact: bool, v
 #: What AUTO measured of a (volume, table): it does not depend on the view, so a viewport or an animation
 #: that only moves the camera measures once.
 _MEMO: dict[tuple, object] = {}
+
+
+def _skipping(occupancy: float, transparent: float, occupied: str, pays: str, voxels: str) -> tuple[str, list[str]]:
+    """FAST when any skipping can pay (occupancy below :data:`OCCUPANCY_LIMIT` or more than
+    :data:`TRANSPARENT_LIMIT` transparent), else ERT; with the reasons in the layout's own words."""
+    if occupancy < OCCUPANCY_LIMIT or transparent > TRANSPARENT_LIMIT:
+        reasons = [f"{occupied}: {pays}"] if occupancy < OCCUPANCY_LIMIT else []
+        if transparent > TRANSPARENT_LIMIT:
+            reasons.append(f"{voxels} are transparent: transparent voxel skipping pays")
+        return "FAST", reasons
+    return "ERT", [f"{occupied} and {voxels} are transparent: nothing to skip, so no brick lookups or branches"]
 
 
 def _regrid(in_view: np.ndarray, size: int, brick: int, shape: tuple[int, int, int]) -> np.ndarray:

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .programs import launch
+
 log = logging.getLogger(__name__)
 
 #: Largest share of the device's global memory the gradient volume may take.
@@ -105,9 +107,7 @@ def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_x
     buf = cl.Buffer(context, cl.mem_flags.READ_WRITE, size=max(plan.nbytes, 16))
     t0 = time.perf_counter()
     built.kernel.set_args(vol_buf, params, buf)
-    event = cl.enqueue_nd_range_kernel(queue, built.kernel, tuple(int(n) for n in shape_xyz), None)
-    event.wait()
-    seconds = (event.profile.end - event.profile.start) * 1e-9
+    seconds = launch(cl, queue, built.kernel, [int(n) for n in shape_xyz])
     log.info("gradient volume %s of %s: %.1f MiB in %.3f s (%.3f s wall)", plan.cl_type,
              "x".join(map(str, shape_xyz)), plan.nbytes / 2**20, seconds, time.perf_counter() - t0)
     return buf, seconds

@@ -91,5 +91,13 @@ class ProgramCache:
             self._built.clear()
 
 
+def launch(cl, queue, kernel, global_size, local_size=None) -> float:
+    """Run ``kernel`` (its arguments already set) to completion; its device seconds from the profiling
+    event, which leave out the host's enqueue and the wait (``queue`` needs ``PROFILING_ENABLE``)."""
+    event = cl.enqueue_nd_range_kernel(queue, kernel, tuple(global_size), local_size)
+    event.wait()
+    return (event.profile.end - event.profile.start) * 1e-9
+
+
 #: The process-wide cache.
 PROGRAMS = ProgramCache()

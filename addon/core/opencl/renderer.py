@@ -30,7 +30,7 @@ from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
 from .devices import describe, import_pyopencl, preferred_lanes
 from .gradients import GradientPlan, build_gradient, plan_gradient
-from .programs import PROGRAMS, ProgramCache
+from .programs import PROGRAMS, ProgramCache, launch
 
 log = logging.getLogger(__name__)
 
@@ -510,9 +510,7 @@ class Renderer:
             if rw and rh:
                 kernel.set_args(vol_buf, index_buf, lut_buf, params, vis_buf, out_buf, count_buf,
                                 grad_buf if grad_buf is not None else self._no_gradient)
-                event = cl.enqueue_nd_range_kernel(self.queue, kernel, self._global_size(rw, rh), self.local_size)
-                event.wait()
-                kernel_s = (event.profile.end - event.profile.start) * 1e-9
+                kernel_s = launch(cl, self.queue, kernel, self._global_size(rw, rh), self.local_size)
                 cl.enqueue_copy(self.queue, counts, count_buf)
             cl.enqueue_copy(self.queue, image, out_buf)
             self.queue.finish()

@@ -20,6 +20,7 @@ from ..scene import SceneItem
 from ..settings import RenderSettings
 from ..sparse import from_dense
 from ..transfer import LUT_SIZE
+from .programs import launch
 from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, intersect, make_params
 
 #: Volumes one scene kernel marches together (private arrays of this size in the kernel).
@@ -140,9 +141,7 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
             if renderer.local_size is not None:
                 lx, ly = renderer.local_size
                 global_size = (-(-rw // lx) * lx, -(-rh // ly) * ly)
-            event = cl.enqueue_nd_range_kernel(renderer.queue, built.kernel, global_size, renderer.local_size)
-            event.wait()
-            kernel_s = (event.profile.end - event.profile.start) * 1e-9
+            kernel_s = launch(cl, renderer.queue, built.kernel, global_size, renderer.local_size)
             cl.enqueue_copy(renderer.queue, counts, count_buf)
         cl.enqueue_copy(renderer.queue, image, out_buf)
         renderer.queue.finish()
