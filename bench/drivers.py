@@ -13,6 +13,12 @@ times, and the drivers ordered by that mean; the standing defaults (PoCL, 8 lane
 beaten by :data:`MARGIN`.  The geometric mean weighs every (volume, variant) alike, so BVR's
 seconds do not drown FAST's tenths.
 
+Then, per driver at its chosen lanes, FAST and AUTO render each volume with compact integer storage
+and with float32 values (their gradient volume ``float4``), alternating; :func:`choose_storage`
+keeps float32 for a driver and a compact gradient type (packed ``uint``, ``short4``) only where it
+was faster by :data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
+(:func:`addon.core.opencl.devices.preferred_storage`).
+
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
 
@@ -44,6 +50,14 @@ QUOTED_VOLUME = "engine_ct"
 #: kernel times of one case moved by more than this between rounds on the shared 2-core machine,
 #: so a smaller lead is not a measured difference.
 MARGIN = 1.10
+
+#: How much faster float32 storage must be to replace compact storage for a gradient type.  Smaller
+#: than :data:`MARGIN`: the two storages alternate render by render in one process on one renderer
+#: pair, so a load change falls on both, and the medians of such pairs moved by under 3% here.
+STORAGE_MARGIN = 1.05
+
+#: The variants the storage is chosen for (the defaults that users render with).
+STORAGE_VARIANTS: tuple[str, ...] = ("FAST", "AUTO")
 
 #: The standing defaults, kept unless a measurement beats them by :data:`MARGIN`.
 STANDING_DRIVER = "Portable Computing Language"
@@ -146,6 +160,9 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                     f"{k[0]} {statistics.median(times[k]):.4f} s" for k in keys if k in times))
     for renderer in renderers.values():
         renderer.release()
+    partial = {"rows": rows}
+    lanes_for = {p: d["lanes"] for p, d in choose(partial)["drivers"].items()}
+    storage_rows = _storage_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
                "volumes": [bv.name for bv in vols], "variants": list(CHOICES), "rows": rows,
                "settings": {**settings.to_dict(), "repeats": repeats, "camera": "Camera.orbit_volume",
@@ -153,8 +170,75 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                             "timing": "median kernel time from OpenCL profiling events, after one warm-up render; "
                                       "the drivers alternate which goes first in each round"},
                "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
+    results["storage_rows"] = storage_rows
     results["choice"] = choose(results)
     return results
+
+
+def _storage_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
+    """FAST and AUTO with compact and with float32 storage, per driver at its lanes, alternating render by render."""
+    from addon.core.errors import VolrayError
+    from addon.core.opencl.renderer import Renderer
+
+    rows = []
+    for name, dev in found:
+        if name not in lanes_for:
+            continue
+        pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact) for compact in (True, False)}
+        try:
+            for bv in vols:
+                tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
+                for variant in STORAGE_VARIANTS:
+                    try:
+                        first = {c: r.render(bv.volume, tf, cam, settings, variant) for c, r in pair.items()}
+                        times: dict[bool, list[float]] = {True: [], False: []}
+                        for k in range(repeats):
+                            for c in ((True, False) if k % 2 == 0 else (False, True)):
+                                times[c].append(pair[c].render(bv.volume, tf, cam, settings, variant).kernel_s)
+                    except VolrayError as exc:
+                        _log(f"  drivers: storage {bv.name} {variant} on {name} failed: {exc}")
+                        continue
+                    gradient = first[True].storage.get("gradient") or {}
+                    row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
+                           "compact_type": first[True].storage["type"], "gradient_type": gradient.get("type"),
+                           "compact_s": statistics.median(times[True]), "float_s": statistics.median(times[False]),
+                           "compact_times": times[True], "float_times": times[False],
+                           "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
+                    rows.append(row)
+                    _log(f"  drivers: storage {bv.name} {variant:4} on {_short(name)}: compact "
+                         f"{row['compact_type']}+{row['gradient_type']} {row['compact_s']:.4f} s, float32 "
+                         f"{row['float_s']:.4f} s")
+        finally:
+            for r in pair.values():
+                r.release()
+    return rows
+
+
+def choose_storage(storage_rows: list[dict]) -> dict:
+    """Per driver, per compact gradient type: ``"float"`` where float32 beat compact storage by
+    :data:`STORAGE_MARGIN` in geometric mean on every volume of that type, else ``"compact"``.
+
+    Returns
+    -------
+    dict
+        platform -> ``{"storage": {type: choice}, "storage_s": {type: {"compact": s, "float": s}}}``;
+        volumes without a gradient volume (float32 data, six reads) decide nothing.
+    """
+    groups: dict[tuple, dict[str, list[tuple[float, float]]]] = {}
+    for r in storage_rows:
+        if r.get("gradient_type") and r["compact_type"] != "float" and r["compact_s"] and r["float_s"]:
+            groups.setdefault((r["platform"], r["gradient_type"]), {}).setdefault(r["volume"], []).append(
+                (r["compact_s"], r["float_s"]))
+    out: dict[str, dict] = {}
+    for (platform, kind), by_volume in sorted(groups.items()):
+        wins = all(_geomean([c for c, _ in pairs]) > STORAGE_MARGIN * _geomean([f for _, f in pairs])
+                   for pairs in by_volume.values())
+        pairs = [p for ps in by_volume.values() for p in ps]
+        entry = out.setdefault(platform, {"storage": {}, "storage_s": {}})
+        entry["storage"][kind] = "float" if wins else "compact"
+        entry["storage_s"][kind] = {"compact": _geomean([c for c, _ in pairs]), "float": _geomean([f for _, f in pairs]),
+                                    "volumes": sorted(by_volume)}
+    return out
 
 
 def _geomean(values: list[float]) -> float:
@@ -216,8 +300,16 @@ def choose(results: dict) -> dict:
         lead = (f"x{b / a:.2f} faster than {order[1]}" if a <= b else
                 f"{order[1]} is only x{a / b:.2f} faster, within the x{MARGIN:.2f} the times moved by")
         reasons.append(f"default CPU driver {order[0]}: {lead} at their best lanes")
+    for platform, entry in choose_storage(results.get("storage_rows") or []).items():
+        if platform in drivers:
+            drivers[platform].update(entry)
+            for kind, pick in entry["storage"].items():
+                t = entry["storage_s"][kind]
+                reasons.append(f"{platform}, volumes with {kind} gradients ({', '.join(t['volumes'])}): {pick} storage "
+                               f"(FAST/AUTO compact {t['compact']:.3f} s, float32 {t['float']:.3f} s; float32 needs "
+                               f"x{STORAGE_MARGIN:.2f})")
     return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
-            "reasons": reasons}
+            "storage_margin": STORAGE_MARGIN, "reasons": reasons}
 
 
 def choice_file(results: dict, host: dict) -> dict:
@@ -227,7 +319,8 @@ def choice_file(results: dict, host: dict) -> dict:
             "date": host.get("date"), "settings": (f"{', '.join(results['volumes'])} at {s['width']}x{s['height']}, step "
                                                     f"{s['step']}, {', '.join(results['variants'])}, median of "
                                                     f"{s['repeats']}"),
-            **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "reasons")}}
+            **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "storage_margin",
+                                                 "reasons") if k in results["choice"]}}
 
 
 def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
@@ -272,6 +365,15 @@ def drivers_md(results: dict) -> str:
         lines.append(f"| {volume} | {name} | " + " | ".join(cells) + f" | {diff:.1e} |")
     parts += ["\n".join(lines), "", ("max abs diff: the largest difference of any pixel's premultiplied RGBA "
                                       "against the first driver's image at the same lanes."), ""]
+    storage = results.get("storage_rows") or []
+    if storage:
+        parts += ["Storage, per driver at its chosen lanes (compact and float32 alternating render by render):", "",
+                  "| volume | variant | driver | compact | compact s | float32 s | float32 / compact | max abs diff |",
+                  "|---|---|---|---|---:|---:|---:|---:|"]
+        parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes | {r['compact_type']} + "
+                  f"{r['gradient_type']} | {r['compact_s']:.4f} | {r['float_s']:.4f} | x{r['compact_s'] / r['float_s']:.2f} "
+                  f"| {r['max_abs_diff']:.1e} |" for r in storage]
+        parts += ["", "float32 / compact above 1: float32 was faster.", ""]
     choice = results.get("choice") or {}
     parts += [f"Choice (geometric mean over the {choice.get('cases', 0)} cases every driver rendered):", ""]
     parts += [f"- {line}" for line in choice.get("reasons", [])]

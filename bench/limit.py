@@ -124,5 +124,6 @@ def fractions(runs: list[dict], limit_per_s: float) -> list[dict]:
         out.append({"volume": row["volume"], "variant": row["variant"], "parallel_s": t,
                     "samples_taken": row["samples_taken"], "samples_shaded": row["samples_shaded"],
                     "samples_per_s": per_taken, "fraction_per_sample": per_taken / limit_per_s,
-                    "reads_per_s": reads / t, "fraction_per_read": reads / t / limit_per_s})
+                    "reads_per_s": reads / t, "fraction_per_read": reads / t / limit_per_s,
+                    "lane_use": row.get("lane_use")})
     return out

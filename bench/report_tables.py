@@ -153,8 +153,13 @@ def limit_md(li: dict, single: dict | None) -> str:
               ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
                "sample also reads the gradient volume once, k = 1, or six neighbours where there is none)."), ""]
     rows = [[f["volume"], f["variant"], _f(f["parallel_s"], 4), _f(f["samples_per_s"] / 1e6, 1),
-             _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3)]
+             _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3),
+             _f(f.get("lane_use"), 3), f"x{1 / f['lane_use']:.2f}" if f.get("lane_use") else "-"]
             for v in li["volumes"] for f in v["fractions"]]
     parts += [_table(["volume", "variant", "parallel s", "M samples/s", "fraction of limit", "M reads/s",
-                      "fraction per read"], rows), ""]
+                      "fraction per read", "lane use", "refill bound"], rows), "",
+              ("Lane use: the share of the packets' lane-iterations that took a sample or jumped (a packet loops "
+               "until its busiest lane is done); the refill bound, 1 / lane use, is the most that handing idle "
+               "lanes new rays could win. DELAY: not known from the counters (held lanes wait without a sample)."),
+              ""]
     return "\n".join(parts)

@@ -32,16 +32,7 @@ __kernel void render(KERNEL_ARGS)
         vi go = live & ~held;
         PACKET_POINTS               /* a held lane's i has not moved: this is still its sample */
         if (any_lane(go)) {
-            vf s = sample_packet(G, P, x, y, z);
-            Colour c = classify_packet(lut, s);
-            taken += COUNT(go);
-            vi lit = go & MASK(VISIBLE_P(s, c));
-            vi dark = go & ~lit;
-            composite_packet(&acc, no_weight(), c.tau, dark);
-            i = dark ? i + 1 : i;
-            hc.r = lit ? c.r : hc.r; hc.g = lit ? c.g : hc.g; hc.b = lit ? c.b : hc.b;
-            hc.tau = lit ? c.tau : hc.tau;
-            held |= lit;
+            sample_or_hold(G, P, lut, x, y, z, go, &acc, &i, &held, &hc, &taken);
             live = MASK(i < k.n);   /* held lanes are still short of their last sample */
         }
         int waiting = count_lanes(held);

@@ -36,7 +36,9 @@ def device():
 
 @pytest.fixture(scope="module")
 def renderers(device) -> dict[str, Renderer]:
-    return {"volume": Renderer(device), "six": Renderer(device, gradient_volume=False)}
+    # compact storage as asked: each case below names the gradient storage it exercises
+    return {"volume": Renderer(device, compact_storage=True),
+            "six": Renderer(device, gradient_volume=False, compact_storage=True)}
 
 
 def noise(dtype, lo: float, hi: float, n: int = 20, value_range=None, nan: bool = False) -> Volume:
@@ -176,6 +178,26 @@ def test_delay_renders_rbdvs_image_at_every_threshold(device, lanes_waiting):
         assert delay.counters[counter] == rbdv.counters[counter]
 
 
+@pytest.mark.parametrize("waiting", [1, 16, 64])
+def test_delay_on_one_ray_per_work_item_votes_over_the_group_for_rbdvs_image(device, waiting):
+    renderer = Renderer(device, lanes=1, delay_lanes=waiting)
+    assert renderer.group_vote and renderer.delay_shape == (8, 8)
+    volume = shell(32)
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    settings = RenderSettings(width=37, height=29, step=0.5)  # groups that overhang the rect on both axes
+    rbdv = renderer.render(volume, TF, camera, settings, "RBDV")
+    delay = renderer.render(volume, TF, camera, settings, "DELAY")
+    assert f"-DDELAY_LANES={waiting}" in delay.build_options and "-DLANES=1" in delay.build_options
+    assert np.array_equal(delay.image, rbdv.image)
+    for counter in ("samples_taken", "samples_shaded"):
+        assert delay.counters[counter] == rbdv.counters[counter]
+
+
+def test_the_sequential_baseline_delays_nothing(device):
+    sequential = Renderer(device, sequential=True)
+    assert not sequential.group_vote and sequential.delay_lanes == 1
+
+
 def test_a_gradient_volume_that_fails_to_build_falls_back_to_six_reads(device, monkeypatch):
     from addon.core.errors import KernelBuildError
     from addon.core.opencl import renderer as renderer_module
@@ -191,3 +213,80 @@ def test_a_gradient_volume_that_fails_to_build_falls_back_to_six_reads(device, m
     assert any("refuses it" in note for note in result.notes)
     six = Renderer(device, gradient_volume=False).render(volume, TF, camera, S, "FAST")
     assert np.array_equal(result.image, six.image)
+
+
+def _measured_storage(device, rule: dict) -> dict:
+    """A measurement file whose entry for ``device``'s driver holds the storage ``rule``."""
+    times = {kind: {"compact": 0.30, "float": 0.20, "volumes": ["abdomen_ct"]} for kind in rule}
+    return {"source": "bench/drivers.py", "machine": "test CPU", "date": "2026-01-01", "order": [],
+            "drivers": {device.platform.name.strip(): {"lanes": 8, "geomean_s": {"8": 0.2}, "storage": rule,
+                                                       "storage_s": times}}}
+
+
+def test_storage_follows_the_measured_rule_for_the_volumes_gradient_type(device, monkeypatch):
+    from addon.core.opencl import devices
+
+    ct = noise(np.int16, -1000, 3000)   # compact: short + short4 gradients
+    byte = noise(np.uint8, 0, 255)      # compact: uchar + packed uint gradients
+    camera = CAMERAS["oblique"](ct)
+    monkeypatch.setattr(devices, "_measured", _measured_storage(device, {"short4": "float", "uint": "compact"}))
+    follows = Renderer(device, lanes=8)
+    wide = follows.render(ct, TF, camera, S, "FAST")
+    assert wide.storage["type"] == "float" and wide.storage["gradient"]["type"] == "float4"
+    assert "float32: measured" in wide.storage["choice"] and "0.200 s" in wide.storage["choice"]
+    narrow = follows.render(byte, TF, camera, S, "FAST")
+    assert narrow.storage["type"] == "uchar" and narrow.storage["choice"].startswith("compact: measured")
+    forced = Renderer(device, lanes=8, compact_storage=True).render(ct, TF, camera, S, "FAST")
+    assert forced.storage["type"] == "short" and "asked for" in forced.storage["choice"]
+    assert np.abs(wide.image - forced.image).max() <= SAME  # the storage changes the cost, not the image
+    # float32 that would not fit stays compact, and says why
+    tight = Renderer(device, lanes=8, max_alloc_bytes=ct.data.size * 12)
+    kept = tight.render(ct, TF, camera, S, "FAST")
+    assert kept.storage["type"] == "short" and "would not fit" in kept.storage["choice"]
+    # a driver without a storage measurement keeps compact storage
+    monkeypatch.setattr(devices, "_measured", {})
+    plain = Renderer(device, lanes=8).render(ct, TF, camera, S, "FAST")
+    assert plain.storage["type"] == "short" and "not measured" in plain.storage["choice"]
+
+
+def test_the_storage_choice_needs_its_margin_on_every_volume_of_a_type():
+    from bench.drivers import STORAGE_MARGIN, choose_storage
+
+    def row(volume, kind, compact_s, float_s, platform="P"):
+        return {"volume": volume, "variant": "FAST", "platform": platform, "lanes": 8, "compact_type": "short",
+                "gradient_type": kind, "compact_s": compact_s, "float_s": float_s}
+
+    clear = choose_storage([row("a", "short4", 0.30, 0.25), row("b", "short4", 0.20, 0.18),
+                            row("c", "uint", 0.10, 0.12)])
+    assert clear["P"]["storage"] == {"short4": "float", "uint": "compact"}
+    assert clear["P"]["storage_s"]["short4"]["volumes"] == ["a", "b"]
+    within = choose_storage([row("a", "short4", 0.30 * (STORAGE_MARGIN - 0.01), 0.30)])
+    assert within["P"]["storage"]["short4"] == "compact"  # inside the noise: the standing compact stays
+    split = choose_storage([row("a", "short4", 0.30, 0.20), row("b", "short4", 0.20, 0.21)])
+    assert split["P"]["storage"]["short4"] == "compact"  # slower on one volume of the type: not chosen
+    assert choose_storage([row("a", None, 0.3, 0.1)]) == {}  # six reads: no gradient type to decide for
+
+
+# ---------------------------------------------------------------- lanes left waiting
+def test_lane_use_counts_the_trips_of_each_packets_busiest_lane():
+    from addon.core.opencl.renderer import lane_use
+
+    counts = np.zeros((2, 10, 4), np.int32)
+    counts[0, :8, 0] = 5                     # one full packet, all lanes equally busy: 8 x 5 trips used
+    counts[0, 8, 0], counts[0, 8, 2] = 2, 2  # the row's last packet: one lane (4 trips) and 7 idle lanes
+    counts[1, 3, 0] = 8                      # one busy lane in a packet of 8: 8 of 64 lane-trips used
+    use = lane_use(counts, 8)
+    assert use == pytest.approx((40 + 4 + 8) / (8 * (5 + 4 + 8)))
+    assert lane_use(counts, 1) is None
+    assert lane_use(np.full((1, 16, 4), 3, np.int32), 8) == 1.0
+
+
+def test_renders_report_their_lane_use(device):
+    volume = shell(32)
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    packets = Renderer(device, lanes=8)
+    fast = packets.render(volume, TF, camera, S, "FAST").counters["lane_use"]
+    bvr = packets.render(volume, TF, camera, S, "BVR").counters["lane_use"]
+    assert 0.0 < fast < bvr <= 1.0  # ERT and the jumps end lanes of a packet at different trips
+    assert packets.render(volume, TF, camera, S, "DELAY").counters["lane_use"] is None
+    assert Renderer(device, lanes=1).render(volume, TF, camera, S, "FAST").counters["lane_use"] is None

@@ -351,6 +351,52 @@ def preferred_lanes(device, measured: dict | None = None) -> LanesChoice:
     return LanesChoice(lanes, f"{text}; {_where(measured)}")
 
 
+class StorageChoice(NamedTuple):
+    """Whether a dense integer volume keeps its compact storage on a device, and why."""
+
+    compact: bool
+    reason: str
+
+
+def preferred_storage(device, gradient_type: str | None, measured: dict | None = None) -> StorageChoice:
+    """Compact integer storage or float32 for a dense volume on ``device``: what ``bench/drivers.py`` measured.
+
+    Compact storage (the smallest exact integer type, its gradient volume in ``gradient_type``: packed
+    ``uint``, ``short4`` or ``float4``) is the default.  float32 values with a ``float4`` gradient
+    volume take 2 to 4 times the memory, and are chosen only where the driver's measurements of
+    volumes with the same compact gradient type found them faster (``storage`` of its entry in
+    ``cpu_drivers.json``: gradient type -> ``"float"`` or ``"compact"``).
+
+    Parameters
+    ----------
+    device : pyopencl.Device
+        The device the volume goes to.
+    gradient_type : str or None
+        The gradient volume's type under compact storage (``gradients.plan_gradient``), ``None`` for
+        a volume that is float32 anyway.
+    measured : dict, optional
+        The measurements; default ``cpu_drivers.json`` beside this module.
+    """
+    if gradient_type is None:
+        return StorageChoice(True, "float32 values: no integer type holds them")
+    measured = measured_cpu_drivers() if measured is None else measured
+    name = device.platform.name.strip()
+    entry = (measured.get("drivers") or {}).get(name) or {}
+    rule = entry.get("storage") or {}
+    if gradient_type not in rule:
+        return StorageChoice(True, f"compact: {name} with {gradient_type} gradients not measured against float32 "
+                                   "by bench/drivers.py")
+    times = (entry.get("storage_s") or {}).get(gradient_type) or {}
+    numbers = ""
+    if isinstance(times, dict) and {"compact", "float"} <= set(times):
+        numbers = (f" (geometric mean of FAST/AUTO: compact {float(times['compact']):.3f} s, float32 "
+                   f"{float(times['float']):.3f} s)")
+    compact = rule[gradient_type] != "float"
+    what = "compact" if compact else "float32"
+    return StorageChoice(compact, f"{what}: measured on {name} for volumes with {gradient_type} gradients{numbers}; "
+                                  f"{_where(measured)}")
+
+
 def lanes_reason(device, lanes: int) -> str:
     """Why a renderer on ``device`` runs ``lanes`` rays per work-item, for the results."""
     choice = preferred_lanes(device)

@@ -28,7 +28,7 @@ from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
-from .devices import describe, import_pyopencl, preferred_lanes
+from .devices import describe, import_pyopencl, preferred_lanes, preferred_storage
 from .gradients import GradientPlan, build_gradient, plan_gradient
 from .programs import PROGRAMS, ProgramCache, launch
 
@@ -55,6 +55,11 @@ MACROCELL_LOG2 = 2
 SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "DELAY": "delay.cl",
            "FAST": "fast.cl"}
 
+#: DELAY on one ray per work-item (GPUs): the kernel that votes over the work-group instead of a
+#: packet's lanes, and the group it votes over (64 work-items: two warps of 32, one wavefront of 64).
+DELAY_GROUP_SOURCE = "delay_group.cl"
+DELAY_GROUP_SHAPE = (8, 8)
+
 #: Integer dtypes kept as integers on the device, with the OpenCL type that holds them.
 _INT_STORAGE = ((np.uint8, "uchar"), (np.uint16, "ushort"), (np.int16, "short"))
 
@@ -75,6 +80,24 @@ class RenderResult:
     notes: list[str] = field(default_factory=list)
     auto: dict | None = None  # AUTO's choice, measurements and reasons
     layout: str = "dense"  # the device layout that rendered: "dense" or "sparse"
+
+
+def lane_use(counts: np.ndarray, lanes: int) -> float | None:
+    """Share of a render's packet lane-iterations that did work: what a lane refill could win back.
+
+    ``counts`` is the kernel's ``(rows, columns, 4)`` counters of the rect (taken, shaded, jumps,
+    stopped per pixel).  A live lane takes a sample or jumps on every trip of its packet's loop, and
+    the loop runs until its last lane is done, so a packet of ``lanes`` adjacent pixels (the last one
+    of a row padded with idle lanes) makes as many trips as its busiest lane.  ``1 / lane_use`` bounds
+    the speed-up of any scheme that hands idle lanes new rays.  ``None`` for one ray per work-item.
+    """
+    if lanes <= 1 or counts.size == 0:
+        return None
+    rows, cols = counts.shape[:2]
+    busy = np.zeros((rows, -(-cols // lanes) * lanes), dtype=np.int64)
+    busy[:, :cols] = counts[..., 0].astype(np.int64) + counts[..., 2]
+    trips = busy.reshape(rows, -1, lanes).max(axis=2).sum()
+    return float(busy.sum() / (lanes * trips)) if trips else None
 
 
 def shininess_define(shininess: float) -> int:
@@ -202,8 +225,11 @@ class Renderer:
     footprint : bool
         Launch rays only over the screen rectangle of the volume's box (off:
         every pixel, to measure what the rectangle saves).
-    compact_storage : bool
-        Keep integer volumes in their smallest exact type (off: normalised float32).
+    compact_storage : bool, optional
+        Keep integer volumes in their smallest exact type (``False``: normalised float32).  The default,
+        ``None``, follows what ``bench/drivers.py`` measured on the device's driver for dense volumes
+        of the same gradient type (:func:`~.devices.preferred_storage`): compact unless float32 was
+        measured faster and fits; sparse volumes stay compact.
     lanes : int, optional
         Rays per work-item (1, 4 or 8); default :func:`default_lanes`, and 1 when sequential.
     max_alloc_bytes : int, optional
@@ -217,11 +243,15 @@ class Renderer:
         what the coarse level saves).
     delay_lanes : int, optional
         DELAY's threshold: lanes of a packet that must hold a visible sample before it shades;
-        default half the lanes (1 lane: shade at once, RBDV's rule).
+        default half the lanes.  With one ray per work-item (GPUs, ``lanes=1`` in parallel) DELAY
+        votes over the work-group instead (``kernels/delay_group.cl``, groups of
+        :data:`DELAY_GROUP_SHAPE` unless ``local_size`` says otherwise): the threshold counts its
+        work-items, default half the group.  The sequential baseline has groups of one, so there
+        it shades at once (RBDV's rule).
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
-                 programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool = True,
+                 programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool | None = None,
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
                  gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None) -> None:
         cl = import_pyopencl()
@@ -236,7 +266,19 @@ class Renderer:
         self.compact_storage = compact_storage
         self.gradient_volume = gradient_volume
         self.macrocell_log2 = MACROCELL_LOG2 if macrocells else 0
-        self.delay_lanes = max(1, min(self.lanes, delay_lanes or self.lanes // 2))
+        # One ray per work-item has no packet to delay within: the work-group votes (delay_group.cl)
+        self.group_vote = self.lanes == 1 and not sequential
+        if self.group_vote:
+            shape = self.local_size or DELAY_GROUP_SHAPE
+            items = int(np.prod(shape))
+            if items > device.max_work_group_size:
+                shape = (int(device.max_work_group_size), 1)
+                items = shape[0]
+            self.delay_shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
+            self.delay_lanes = max(1, min(items, delay_lanes or items // 2))
+        else:
+            self.delay_shape = self.local_size or (1, 1)
+            self.delay_lanes = max(1, min(self.lanes, delay_lanes or self.lanes // 2))
         self.programs = programs
         try:
             self.context = cl.Context([device])
@@ -315,10 +357,16 @@ class Renderer:
                                   "2^31-1: use the sparse layout, downsample or crop it on import")
             raw, normalized = volume.data, volume.normalized
             what = f"a box of {'x'.join(map(str, volume.shape_xyz))} voxels"
-        if self.compact_storage:
-            array, cl_type, scale, offset, windowed = storage_for(raw, volume.value_range, normalized)
-        else:
+        if self.compact_storage is False:
             array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
+            choice = "float32: asked for (compact_storage=False)"
+        else:
+            array, cl_type, scale, offset, windowed = storage_for(raw, volume.value_range, normalized)
+            choice = "compact: asked for (compact_storage=True)" if self.compact_storage else ""
+            if self.compact_storage is None:
+                compact, choice = self._measured_storage(volume, array, cl_type, windowed)
+                if not compact:
+                    array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
         index = volume.device_index() if volume.layout == "sparse" else np.zeros(1, np.int32)
         if index.size >= 2**31:
             raise DeviceError(f"volume '{volume.name}' needs {index.size} index entries; the kernels address at "
@@ -342,7 +390,7 @@ class Renderer:
         raw_max = max(abs(raw_lo), abs(raw_hi))
         storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(raw.dtype),
                    "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes),
-                   "value_error": device_value_error(cl_type, scale, offset, raw_max)}
+                   "value_error": device_value_error(cl_type, scale, offset, raw_max), "choice": choice}
         if cl_type != "float":
             storage["raw_span"] = int(raw_hi - raw_lo)
         del array
@@ -352,6 +400,26 @@ class Renderer:
         self._visible.clear()
         self.uploads += 1
         return self._volume[1:]
+
+    def _measured_storage(self, volume, array: np.ndarray, cl_type: str, windowed: bool) -> tuple[bool, str]:
+        """Whether a dense volume's compact ``array`` stays compact on this device, and why (measured rule)."""
+        if volume.layout != "dense":
+            return True, "compact: sparse slots (no gradient volume, whose type the measured rule follows)"
+        if cl_type == "float":
+            return True, "float32 values: no integer type holds them"
+        span = int(array.max()) - int(array.min()) if array.size else 0
+        unlimited = 1 << 62  # the type only: whether it fits is asked of the storage actually chosen
+        kind = plan_gradient({"type": cl_type, "windowed": windowed, "raw_span": span}, int(volume.data.size),
+                             unlimited, unlimited).cl_type
+        compact, reason = preferred_storage(self.device, kind)
+        if compact:
+            return True, reason
+        # float32 only where it fits as the measurement ran it: values and a float4 gradient volume
+        floats = plan_gradient({"type": "float", "windowed": False}, int(volume.data.size), self.max_alloc_bytes,
+                               int(self.device.global_mem_size))
+        if floats.cl_type is None or 4 * volume.data.size > self.max_alloc_bytes:
+            return True, f"compact: float32 would not fit ({floats.reason}), though {reason}"
+        return False, reason
 
     def _gradient_buffer(self, volume, vol_buf, storage: dict, scale: float, offset: float):
         """(buffer or None, plan) of the uploaded dense volume's gradient volume, built on first use."""
@@ -497,10 +565,13 @@ class Renderer:
                    "GRAD_INT": int(grad_buf is not None and grad_plan.cl_type == "short4"),
                    "SHININESS_INT": shininess_define(settings.shading.shininess)}
         kernel_variant = choice.variant if choice else variant
+        source, local_size = SOURCES[kernel_variant], self.local_size
         if kernel_variant == "DELAY":
             defines["DELAY_LANES"] = self.delay_lanes
+            if self.group_vote:  # the vote needs whole groups of the shape the threshold counts
+                source, local_size = DELAY_GROUP_SOURCE, self.delay_shape
 
-        built = self.programs.get(self.context, SOURCES[kernel_variant], defines)
+        built = self.programs.get(self.context, source, defines)
         kernel = built.kernel
         image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
         counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
@@ -510,7 +581,7 @@ class Renderer:
             if rw and rh:
                 kernel.set_args(vol_buf, index_buf, lut_buf, params, vis_buf, out_buf, count_buf,
                                 grad_buf if grad_buf is not None else self._no_gradient)
-                kernel_s = launch(cl, self.queue, kernel, self._global_size(rw, rh), self.local_size)
+                kernel_s = launch(cl, self.queue, kernel, self._global_size(rw, rh, local_size), local_size)
                 cl.enqueue_copy(self.queue, counts, count_buf)
             cl.enqueue_copy(self.queue, image, out_buf)
             self.queue.finish()
@@ -523,7 +594,9 @@ class Renderer:
         totals = counts.reshape(-1, 4).astype(np.int64).sum(axis=0) if rw and rh else np.zeros(4, np.int64)
         counters = {"samples_taken": int(totals[0]), "samples_shaded": int(totals[1]),
                     "bricks_skipped": int(totals[2]), "rays_terminated": int(totals[3]),
-                    "rays_launched": int(rw * rh)}
+                    "rays_launched": int(rw * rh),
+                    # DELAY's held lanes make trips without taking a sample: their packets' trips are not known here
+                    "lane_use": None if kernel_variant == "DELAY" or not (rw and rh) else lane_use(counts, self.lanes)}
         if sparse:
             stored = volume.stored_bricks
             counters.update(bricks_visible=int(visible[:stored].sum()), bricks_total=volume.box_bricks,
@@ -536,13 +609,13 @@ class Renderer:
                             rect=(x0, y0, rw, rh), auto=choice.to_dict() if choice else None,
                             layout=volume.layout, notes=notes)
 
-    def _global_size(self, rw: int, rh: int) -> tuple[int, int]:
-        """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole
-        work-groups (OpenCL 1.2 needs uniform groups; the kernel returns early outside the rect)."""
+    def _global_size(self, rw: int, rh: int, local_size: tuple[int, int] | None) -> tuple[int, int]:
+        """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole work-groups
+        (OpenCL 1.2 needs uniform groups; work-items outside the rect write nothing)."""
         rw = -(-rw // self.lanes)
-        if self.local_size is None:
+        if local_size is None:
             return rw, rh
-        lx, ly = self.local_size
+        lx, ly = local_size
         return -(-rw // lx) * lx, -(-rh // ly) * ly
 
     def release(self) -> None:
