@@ -23,6 +23,9 @@ from .volumes import table_volumes
 
 #: Lanes that must wait before a packet shades (8-lane packets: 1 is RBDV's own rule).
 THRESHOLDS: tuple[int, ...] = (1, 2, 4, 8)
+#: Work-items of an 8x8 group that must wait before it shades, for the work-group vote
+#: (``kernels/delay_group.cl``, one ray per work-item: what a GPU runs); 1 is RBDV's rule.
+GROUP_THRESHOLDS: tuple[int, ...] = (1, 32)
 #: Ratios within this of 1 are no measured difference (repeated runs moved by about 5%).
 NOISE = 1.05
 
@@ -62,8 +65,37 @@ def delay(plan: Plan, out: Path, device) -> dict:
             f"{d['lanes_waiting']}: {d['kernel_s']:.4f} s" for d in row["delay"]), flush=True)
     for renderer in renderers.values():
         renderer.release()
+    group = _group_vote(base.device, [bv for bv in volumes if bv.kind == "real"] or volumes[:1], settings, repeats)
     return {"device": dict(info, lanes=lanes), "lanes": lanes, "thresholds": thresholds, "rows": rows,
-            "missing": missing, "repeats": repeats}
+            "missing": missing, "repeats": repeats, "group": group}
+
+
+def _group_vote(device, volumes, settings: RenderSettings, repeats: int) -> dict:
+    """RBDV and the work-group vote at :data:`GROUP_THRESHOLDS`, one ray per work-item, alternating per round.
+
+    The real CTs only: one ray per work-item is the GPU build, and on a CPU its renders take seconds.
+    """
+    renderers = {t: Renderer(device, lanes=1, delay_lanes=t) for t in GROUP_THRESHOLDS}
+    first = renderers[GROUP_THRESHOLDS[0]]
+    rows = []
+    for bv in volumes:
+        tf, camera = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
+        runs = {"RBDV": (first, "RBDV"), **{f"DELAY {t}": (renderers[t], "DELAY") for t in GROUP_THRESHOLDS}}
+        times: dict[str, list[float]] = {name: [] for name in runs}
+        for renderer, variant in runs.values():  # untimed: builds and uploads
+            renderer.render(bv.volume, tf, camera, settings, variant)
+        for _ in range(repeats):
+            for name, (renderer, variant) in runs.items():
+                times[name].append(renderer.render(bv.volume, tf, camera, settings, variant).kernel_s)
+        rbdv = statistics.median(times["RBDV"])
+        rows.append({"volume": bv.name, "rbdv_s": rbdv, "delay": [
+            {"items_waiting": t, "kernel_s": statistics.median(times[f"DELAY {t}"]),
+             "rbdv_over_delay": rbdv / statistics.median(times[f"DELAY {t}"])} for t in GROUP_THRESHOLDS]})
+        print(f"  delay: {bv.name} one ray per work-item: RBDV {rbdv:.4f} s; group vote " + ", ".join(
+            f"{d['items_waiting']}: {d['kernel_s']:.4f} s" for d in rows[-1]["delay"]), flush=True)
+    for renderer in renderers.values():
+        renderer.release()
+    return {"shape": list(first.delay_shape), "thresholds": list(GROUP_THRESHOLDS), "rows": rows}
 
 
 def delay_md(d: dict) -> str:
@@ -94,4 +126,16 @@ def delay_md(d: dict) -> str:
            "holds its sample leaves its slot idle in the sampling that follows; the more lanes must wait, the "
            "more sampling runs under-filled. A GPU warp of 32 pays for divergence the same way, so the same "
            "vote (sub-group any/all) is the experiment to run there; no GPU was measured here.")
-    return "\n".join([*head, *lines, "", f"Verdict: {verdict}.", "", why])
+    parts = [*head, *lines, "", f"Verdict: {verdict}.", "", why]
+    group = d.get("group")
+    if group and group["rows"]:
+        shape = "x".join(map(str, group["shape"]))
+        cols = ["volume", "RBDV s"] + [f"DELAY, {t} of the group waiting, s (RBDV / it)" for t in group["thresholds"]]
+        parts += ["", f"### One ray per work-item: the vote over a work-group of {shape} (kernels/delay_group.cl)", "",
+                  ("What a GPU build runs. On this CPU a work-group is a loop over its work-items between barriers, "
+                   "so each vote costs a pass of the whole group and there is no warp whose divergence a vote "
+                   "could save: these times measure the vote's cost, not what it buys on a GPU (none was lent)."),
+                  "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        parts += ["| " + " | ".join([r["volume"], f"{r['rbdv_s']:.4f}"] + [
+            f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" for x in r["delay"]]) + " |" for r in group["rows"]]
+    return "\n".join(parts)

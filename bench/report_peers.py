@@ -102,10 +102,14 @@ def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
     for v in (limit or {}).get("volumes", []):
         for f in v["fractions"]:
             if f["variant"] in VARIANTS:
+                shaded = f["samples_shaded"] / f["samples_taken"] if f["samples_taken"] else 0.0
+                why = ("" if f["fraction_per_sample"] >= 0.5 else
+                       f"; {shaded:.0%} of its samples are shaded (a gradient read, the lighting, an exp each)"
+                       + (f", its lanes busy {f['lane_use']:.0%} of their trips" if f.get("lane_use") else ""))
                 add(f"{f['variant']} >= 50% of the trilinear limit per sample taken ({f['volume']})",
                     f["fraction_per_sample"], 0.5, f["fraction_per_sample"] >= 0.5,
                     f"{f['samples_per_s'] / 1e6:.1f} M samples/s of {v['best']['samples_per_s'] / 1e6:.1f}; "
-                    f"per trilinear read {f['fraction_per_read']:.2f}")
+                    f"per trilinear read {f['fraction_per_read']:.2f}{why}")
     for e in (limit or {}).get("evic", []):
         add(f"EVIC >= 2 GB/s ({e['volume']})", e["gb_per_s"], 2.0, e["gb_per_s"] >= 2.0,
             f"{e['bytes'] / 1e6:.0f} MB ({e['dtype']}) in {e['seconds']:.3f} s"

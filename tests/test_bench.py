@@ -54,8 +54,12 @@ def test_delay_part_times_rbdv_and_every_threshold(quick_run: Path):
     for row in d["rows"]:
         assert row["rbdv_s"] > 0 and [x["lanes_waiting"] for x in row["delay"]] == d["thresholds"]
         assert all(x["kernel_s"] > 0 and x["rbdv_over_delay"] > 0 for x in row["delay"])
+    group = d["group"]  # the work-group vote, one ray per work-item
+    assert group["shape"] == [8, 8] and group["rows"]
+    assert all(x["kernel_s"] > 0 and [x["items_waiting"] for x in r["delay"]] == group["thresholds"]
+               for r in group["rows"] for x in r["delay"])
     text = (quick_run / "delay.md").read_text()
-    assert "RBDV / DELAY" in text and "Verdict:" in text
+    assert "RBDV / DELAY" in text and "Verdict:" in text and "vote over a work-group of 8x8" in text
 
 
 def test_leaveout_switches_include_the_gradient_volume_and_macrocells(quick_run: Path):
