@@ -60,6 +60,13 @@ SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "
 DELAY_GROUP_SOURCE = "delay_group.cl"
 DELAY_GROUP_SHAPE = (8, 8)
 
+#: Work-group shape the renderer gives PoCL when the caller names none.  PoCL 3.0's own choice
+#: crashed the process (segfault in the kernel) at 8 lanes for some launch shapes: the abdomen CT
+#: at 256^2 and 512^2 without the footprint rectangle, on an AMD EPYC (Zen, AVX2); every explicit
+#: shape tried, (8, 8), (16, 16), (64, 1) and (1, 64), ran, and (8, 8) measured as fast as PoCL's
+#: choice within the noise (FAST and AUTO on both CTs).
+POCL_LOCAL_SIZE = (8, 8)
+
 #: Integer dtypes kept as integers on the device, with the OpenCL type that holds them.
 _INT_STORAGE = ((np.uint8, "uchar"), (np.uint16, "ushort"), (np.int16, "short"))
 
@@ -80,6 +87,14 @@ class RenderResult:
     notes: list[str] = field(default_factory=list)
     auto: dict | None = None  # AUTO's choice, measurements and reasons
     layout: str = "dense"  # the device layout that rendered: "dense" or "sparse"
+
+
+def default_local_size(device) -> tuple[int, int] | None:
+    """The work-group shape of parallel launches when none is asked for: :data:`POCL_LOCAL_SIZE` on
+    PoCL (whose own choice could crash), else ``None`` (the driver picks)."""
+    if device.platform.name.strip() == "Portable Computing Language":
+        return POCL_LOCAL_SIZE
+    return None
 
 
 def lane_use(counts: np.ndarray, lanes: int) -> float | None:
@@ -221,7 +236,8 @@ class Renderer:
         Launch one work-item per work-group (the sequential baseline on a
         one-compute-unit sub-device).
     local_size : tuple of int, optional
-        Work-group shape for parallel launches; ``None`` lets the driver pick.
+        Work-group shape for parallel launches; ``None``: :func:`default_local_size` (the driver
+        picks, except on PoCL).
     footprint : bool
         Launch rays only over the screen rectangle of the volume's box (off:
         every pixel, to measure what the rectangle saves).
@@ -258,7 +274,7 @@ class Renderer:
         self.cl = cl
         self.device = device
         self.sequential = sequential
-        self.local_size = (1, 1) if sequential else local_size
+        self.local_size = (1, 1) if sequential else (local_size or default_local_size(device))
         # The sequential baseline marches one ray per work-item; the parallel
         # build packs LANES rays into the CPU's (or a GPU warp's) vector lanes.
         self.lanes = 1 if sequential else (lanes or default_lanes(device))
@@ -285,7 +301,7 @@ class Renderer:
             self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {exc}; pick another device") from None
-        self.info = describe(device)
+        self.info = dict(describe(device), local_size=list(self.local_size) if self.local_size else None)
         self.max_alloc_bytes = int(max_alloc_bytes or device.max_mem_alloc_size)
         self._volume: tuple | None = None
         self._table: dict[str, object] = {}
