@@ -51,10 +51,11 @@ QUOTED_VOLUME = "engine_ct"
 #: so a smaller lead is not a measured difference.
 MARGIN = 1.10
 
-#: How much faster float32 storage must be to replace compact storage for a gradient type.  Smaller
-#: than :data:`MARGIN`: the two storages alternate render by render in one process on one renderer
-#: pair, so a load change falls on both, and the medians of such pairs moved by under 3% here.
-STORAGE_MARGIN = 1.05
+#: How much faster float32 storage must be to replace compact storage for a gradient type: as for
+#: the drivers.  Two runs of this part on the AMD EPYC, each alternating the storages render by
+#: render, put float32 / compact for the abdomen CT (short4) on Intel at x1.06 and x0.96, and on
+#: PoCL at x0.98 and x1.06; the engine CT (packed uint) came out x0.71 to x0.75 both times.
+STORAGE_MARGIN = 1.10
 
 #: The variants the storage is chosen for (the defaults that users render with).
 STORAGE_VARIANTS: tuple[str, ...] = ("FAST", "AUTO")

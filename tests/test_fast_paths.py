@@ -290,3 +290,14 @@ def test_renders_report_their_lane_use(device):
     assert 0.0 < fast < bvr <= 1.0  # ERT and the jumps end lanes of a packet at different trips
     assert packets.render(volume, TF, camera, S, "DELAY").counters["lane_use"] is None
     assert Renderer(device, lanes=1).render(volume, TF, camera, S, "FAST").counters["lane_use"] is None
+
+
+def test_pocl_gets_a_work_group_shape_of_its_own(device):
+    from addon.core.opencl.renderer import POCL_LOCAL_SIZE, default_local_size
+
+    renderer = Renderer(device)
+    if device.platform.name.strip() == "Portable Computing Language":
+        assert renderer.local_size == POCL_LOCAL_SIZE and renderer.info["local_size"] == list(POCL_LOCAL_SIZE)
+    assert Renderer(device, local_size=(4, 2)).local_size == (4, 2)  # asked for: kept
+    assert Renderer(device, sequential=True).local_size == (1, 1)
+    assert default_local_size(device) in (POCL_LOCAL_SIZE, None)
