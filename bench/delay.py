@@ -88,14 +88,16 @@ def _group_vote(device, volumes, settings: RenderSettings, repeats: int) -> dict
             for name, (renderer, variant) in runs.items():
                 times[name].append(renderer.render(bv.volume, tf, camera, settings, variant).kernel_s)
         rbdv = statistics.median(times["RBDV"])
+        medians = {t: statistics.median(times[f"DELAY {t}"]) for t in GROUP_THRESHOLDS}
         rows.append({"volume": bv.name, "rbdv_s": rbdv, "delay": [
-            {"items_waiting": t, "kernel_s": statistics.median(times[f"DELAY {t}"]),
-             "rbdv_over_delay": rbdv / statistics.median(times[f"DELAY {t}"])} for t in GROUP_THRESHOLDS]})
+            {"items_waiting": t, "kernel_s": m, "rbdv_over_delay": rbdv / m if m > 0 else None}
+            for t, m in medians.items()]})
         print(f"  delay: {bv.name} one ray per work-item: RBDV {rbdv:.4f} s; group vote " + ", ".join(
             f"{d['items_waiting']}: {d['kernel_s']:.4f} s" for d in rows[-1]["delay"]), flush=True)
     for renderer in renderers.values():
         renderer.release()
-    return {"shape": list(first.delay_shape), "thresholds": list(GROUP_THRESHOLDS), "rows": rows}
+    return {"shape": list(first.delay_shape), "thresholds": list(GROUP_THRESHOLDS), "rows": rows,
+            "device_type": first.info.get("type")}
 
 
 def delay_md(d: dict) -> str:
@@ -132,10 +134,14 @@ def delay_md(d: dict) -> str:
         shape = "x".join(map(str, group["shape"]))
         cols = ["volume", "RBDV s"] + [f"DELAY, {t} of the group waiting, s (RBDV / it)" for t in group["thresholds"]]
         parts += ["", f"### One ray per work-item: the vote over a work-group of {shape} (kernels/delay_group.cl)", "",
-                  ("What a GPU build runs. On this CPU a work-group is a loop over its work-items between barriers, "
-                   "so each vote costs a pass of the whole group and there is no warp whose divergence a vote "
-                   "could save: these times measure the vote's cost, not what it buys on a GPU (none was lent)."),
+                  ("What a GPU build runs. " + (
+                      "On a CPU a work-group is a loop over its work-items between barriers, so each vote costs a "
+                      "pass of the whole group and there is no warp whose divergence a vote could save: these times "
+                      "measure the vote's cost, not what it buys on a GPU."
+                      if "GPU" not in str(group.get("device_type") or "") else
+                      "Measured on a GPU: the vote decides for whole warps of the group.")),
                   "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         parts += ["| " + " | ".join([r["volume"], f"{r['rbdv_s']:.4f}"] + [
-            f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" for x in r["delay"]]) + " |" for r in group["rows"]]
+            f"{x['kernel_s']:.4f} (x{x['rbdv_over_delay']:.2f})" if x["rbdv_over_delay"] else f"{x['kernel_s']:.4f}"
+            for x in r["delay"]]) + " |" for r in group["rows"]]
     return "\n".join(parts)

@@ -124,7 +124,8 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     repeats = 1 if plan.quick else plan.repeats_real
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     platforms = [name for name, _ in found]
-    renderers = {(name, lanes): Renderer(dev, lanes=lanes) for name, dev in found for lanes in LANES}
+    # compact storage as asked: the lanes and drivers are compared on one storage, whatever the rule says
+    renderers = {(name, lanes): Renderer(dev, lanes=lanes, compact_storage=True) for name, dev in found for lanes in LANES}
     rows = []
     for bv in vols:
         tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
@@ -372,7 +373,8 @@ def drivers_md(results: dict) -> str:
                   "| volume | variant | driver | compact | compact s | float32 s | float32 / compact | max abs diff |",
                   "|---|---|---|---|---:|---:|---:|---:|"]
         parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes | {r['compact_type']} + "
-                  f"{r['gradient_type']} | {r['compact_s']:.4f} | {r['float_s']:.4f} | x{r['compact_s'] / r['float_s']:.2f} "
+                  f"{r['gradient_type']} | {r['compact_s']:.4f} | {r['float_s']:.4f} | "
+                  f"{'x%.2f' % (r['compact_s'] / r['float_s']) if r['float_s'] else '-'} "
                   f"| {r['max_abs_diff']:.1e} |" for r in storage]
         parts += ["", "float32 / compact above 1: float32 was faster.", ""]
     choice = results.get("choice") or {}

@@ -243,6 +243,12 @@ def test_storage_follows_the_measured_rule_for_the_volumes_gradient_type(device,
     tight = Renderer(device, lanes=8, max_alloc_bytes=ct.data.size * 12)
     kept = tight.render(ct, TF, camera, S, "FAST")
     assert kept.storage["type"] == "short" and "would not fit" in kept.storage["choice"]
+    # the rule was measured with a gradient volume: six reads keep compact storage
+    six = Renderer(device, lanes=8, gradient_volume=False).render(ct, TF, camera, S, "FAST")
+    assert six.storage["type"] == "short" and "no gradient volume" in six.storage["choice"]
+    # measured on CPUs: a GPU of the same platform keeps compact storage
+    gpu = type("Gpu", (), {"platform": device.platform, "type": int(devices.import_pyopencl().device_type.GPU)})()
+    assert devices.preferred_storage(gpu, "short4").compact
     # a driver without a storage measurement keeps compact storage
     monkeypatch.setattr(devices, "_measured", {})
     plain = Renderer(device, lanes=8).render(ct, TF, camera, S, "FAST")

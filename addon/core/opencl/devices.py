@@ -379,6 +379,9 @@ def preferred_storage(device, gradient_type: str | None, measured: dict | None =
     """
     if gradient_type is None:
         return StorageChoice(True, "float32 values: no integer type holds them")
+    cl = import_pyopencl()
+    if not int(device.type) & int(cl.device_type.CPU):
+        return StorageChoice(True, "compact: not a CPU (bench/drivers.py measures CPU drivers only)")
     measured = measured_cpu_drivers() if measured is None else measured
     name = device.platform.name.strip()
     entry = (measured.get("drivers") or {}).get(name) or {}
@@ -388,9 +391,12 @@ def preferred_storage(device, gradient_type: str | None, measured: dict | None =
                                    "by bench/drivers.py")
     times = (entry.get("storage_s") or {}).get(gradient_type) or {}
     numbers = ""
-    if isinstance(times, dict) and {"compact", "float"} <= set(times):
-        numbers = (f" (geometric mean of FAST/AUTO: compact {float(times['compact']):.3f} s, float32 "
-                   f"{float(times['float']):.3f} s)")
+    try:
+        if isinstance(times, dict) and {"compact", "float"} <= set(times):
+            numbers = (f" (geometric mean of FAST/AUTO: compact {float(times['compact']):.3f} s, float32 "
+                       f"{float(times['float']):.3f} s)")
+    except (TypeError, ValueError) as exc:  # the choice still stands; only its numbers are unreadable
+        log.warning("measured CPU drivers: storage times for %s unreadable (%s)", name, exc)
     compact = rule[gradient_type] != "float"
     what = "compact" if compact else "float32"
     return StorageChoice(compact, f"{what}: measured on {name} for volumes with {gradient_type} gradients{numbers}; "

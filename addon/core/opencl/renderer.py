@@ -92,9 +92,15 @@ class RenderResult:
 def default_local_size(device) -> tuple[int, int] | None:
     """The work-group shape of parallel launches when none is asked for: :data:`POCL_LOCAL_SIZE` on
     PoCL (whose own choice could crash), else ``None`` (the driver picks)."""
-    if device.platform.name.strip() == "Portable Computing Language":
-        return POCL_LOCAL_SIZE
-    return None
+    if device.platform.name.strip() != "Portable Computing Language":
+        return None
+    try:
+        sizes = list(device.max_work_item_sizes)
+        fits = (POCL_LOCAL_SIZE[0] * POCL_LOCAL_SIZE[1] <= device.max_work_group_size
+                and POCL_LOCAL_SIZE[0] <= sizes[0] and POCL_LOCAL_SIZE[1] <= sizes[1])
+    except (AttributeError, IndexError, TypeError):  # a device that does not say: let the driver pick
+        fits = False
+    return POCL_LOCAL_SIZE if fits else None
 
 
 def lane_use(counts: np.ndarray, lanes: int) -> float | None:
@@ -421,6 +427,8 @@ class Renderer:
         """Whether a dense volume's compact ``array`` stays compact on this device, and why (measured rule)."""
         if volume.layout != "dense":
             return True, "compact: sparse slots (no gradient volume, whose type the measured rule follows)"
+        if not self.gradient_volume:
+            return True, "compact: no gradient volume (six reads), and the rule was measured with one"
         if cl_type == "float":
             return True, "float32 values: no integer type holds them"
         span = int(array.max()) - int(array.min()) if array.size else 0
