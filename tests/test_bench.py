@@ -27,7 +27,9 @@ def _run(out: Path, *parts: str) -> subprocess.CompletedProcess:
     cmd = [sys.executable, str(ROOT / "samples" / "bench.py"), "--quick", "--out", str(out)]
     if parts:
         cmd += ["--only", ",".join(parts)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    # A hang guard, not a timing: with cold kernel caches (a fresh clone builds every kernel for its own
+    # path) the quick run took over 120 s on a 2-core AMD EPYC, where it takes about 60 s warm.
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
 
 
 @pytest.fixture(scope="module")
