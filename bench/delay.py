@@ -44,15 +44,8 @@ def delay(plan: Plan, out: Path, device) -> dict:
         volume = bv.volume
         tf, camera = preset_for(volume), Camera.orbit_volume(volume)
         runs = {"RBDV": (base, "RBDV"), **{f"DELAY {t}": (renderers[t], "DELAY") for t in thresholds}}
-        times: dict[str, list[float]] = {name: [] for name in runs}
-        counters = {}
-        for renderer, variant in runs.values():  # untimed: builds and uploads
-            renderer.render(volume, tf, camera, settings, variant)
-        for _ in range(repeats):
-            for name, (renderer, variant) in runs.items():
-                result = renderer.render(volume, tf, camera, settings, variant)
-                times[name].append(result.kernel_s)
-                counters[name] = {k: result.counters[k] for k in ("samples_taken", "samples_shaded")}
+        times, last = _rounds(runs, volume, tf, camera, settings, repeats)
+        counters = {name: {k: r.counters[k] for k in ("samples_taken", "samples_shaded")} for name, r in last.items()}
         rbdv = statistics.median(times["RBDV"])
         row = {"volume": bv.name, "rbdv_s": rbdv, "rbdv_all_s": times["RBDV"], "counters": counters["RBDV"],
                "delay": []}
@@ -70,6 +63,20 @@ def delay(plan: Plan, out: Path, device) -> dict:
             "missing": missing, "repeats": repeats, "group": group}
 
 
+def _rounds(runs: dict, volume, tf, camera, settings: RenderSettings, repeats: int) -> tuple[dict, dict]:
+    """Every ``name -> (renderer, variant)`` once untimed (builds, uploads), then ``repeats`` rounds in
+    turn: the kernel seconds per name, and each name's last result."""
+    for renderer, variant in runs.values():
+        renderer.render(volume, tf, camera, settings, variant)
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    last = {}
+    for _ in range(repeats):
+        for name, (renderer, variant) in runs.items():
+            last[name] = renderer.render(volume, tf, camera, settings, variant)
+            times[name].append(last[name].kernel_s)
+    return times, last
+
+
 def _group_vote(device, volumes, settings: RenderSettings, repeats: int) -> dict:
     """RBDV and the work-group vote at :data:`GROUP_THRESHOLDS`, one ray per work-item, alternating per round.
 
@@ -81,12 +88,7 @@ def _group_vote(device, volumes, settings: RenderSettings, repeats: int) -> dict
     for bv in volumes:
         tf, camera = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
         runs = {"RBDV": (first, "RBDV"), **{f"DELAY {t}": (renderers[t], "DELAY") for t in GROUP_THRESHOLDS}}
-        times: dict[str, list[float]] = {name: [] for name in runs}
-        for renderer, variant in runs.values():  # untimed: builds and uploads
-            renderer.render(bv.volume, tf, camera, settings, variant)
-        for _ in range(repeats):
-            for name, (renderer, variant) in runs.items():
-                times[name].append(renderer.render(bv.volume, tf, camera, settings, variant).kernel_s)
+        times, _ = _rounds(runs, bv.volume, tf, camera, settings, repeats)
         rbdv = statistics.median(times["RBDV"])
         medians = {t: statistics.median(times[f"DELAY {t}"]) for t in GROUP_THRESHOLDS}
         rows.append({"volume": bv.name, "rbdv_s": rbdv, "delay": [

@@ -385,10 +385,12 @@ class Renderer:
         else:
             array, cl_type, scale, offset, windowed = storage_for(raw, volume.value_range, normalized)
             choice = "compact: asked for (compact_storage=True)" if self.compact_storage else ""
-            if self.compact_storage is None:
-                compact, choice = self._measured_storage(volume, array, cl_type, windowed)
-                if not compact:
-                    array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
+        raw_lo, raw_hi = (0.0, 1.0) if cl_type == "float" else (float(raw.min()), float(raw.max()))
+        if self.compact_storage is None:
+            compact, choice = self._measured_storage(volume, cl_type, windowed, int(raw_hi - raw_lo))
+            if not compact:
+                array, cl_type, scale, offset, windowed = normalized(), "float", 1.0, 0.0, False
+                raw_lo, raw_hi = 0.0, 1.0
         index = volume.device_index() if volume.layout == "sparse" else np.zeros(1, np.int32)
         if index.size >= 2**31:
             raise DeviceError(f"volume '{volume.name}' needs {index.size} index entries; the kernels address at "
@@ -408,7 +410,6 @@ class Renderer:
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading '{volume.name}' ({exc}): lower the size or pick "
                               "another device") from None
-        raw_lo, raw_hi = (0.0, 1.0) if cl_type == "float" else (float(raw.min()), float(raw.max()))
         raw_max = max(abs(raw_lo), abs(raw_hi))
         storage = {"type": cl_type, "bytes": int(array.nbytes), "dtype": str(raw.dtype),
                    "windowed": bool(windowed), "layout": volume.layout, "index_bytes": int(index.nbytes),
@@ -423,15 +424,15 @@ class Renderer:
         self.uploads += 1
         return self._volume[1:]
 
-    def _measured_storage(self, volume, array: np.ndarray, cl_type: str, windowed: bool) -> tuple[bool, str]:
-        """Whether a dense volume's compact ``array`` stays compact on this device, and why (measured rule)."""
+    def _measured_storage(self, volume, cl_type: str, windowed: bool, span: int) -> tuple[bool, str]:
+        """Whether a volume's compact storage (``cl_type``, raw values spanning ``span``) stays compact on
+        this device, and why (the measured rule)."""
         if volume.layout != "dense":
             return True, "compact: sparse slots (no gradient volume, whose type the measured rule follows)"
         if not self.gradient_volume:
             return True, "compact: no gradient volume (six reads), and the rule was measured with one"
         if cl_type == "float":
             return True, "float32 values: no integer type holds them"
-        span = int(array.max()) - int(array.min()) if array.size else 0
         unlimited = 1 << 62  # the type only: whether it fits is asked of the storage actually chosen
         kind = plan_gradient({"type": cl_type, "windowed": windowed, "raw_span": span}, int(volume.data.size),
                              unlimited, unlimited).cl_type
