@@ -10,6 +10,14 @@ A shaded sample makes more trilinear reads than the sample: one of the gradient
 volume on the dense layout (``-DGRADIENT_VOLUME=1``), six neighbours otherwise,
 so the report also gives the fraction per trilinear read,
 ``samples_taken + k * samples_shaded`` with that k.
+
+:func:`stage_ladder` says where the rest goes.  The same kernel adds the variants' steps one at a
+time to every sample (``-DSTAGE=1..3``: classify, read the gradient, light and composite), in
+alternating rounds, so each step's cost per sample is the difference of two rungs measured minutes
+apart at most.  With those costs :func:`fractions` gives every variant the fraction of the limit
+its own mix of samples allows (``cap``: ``taken`` samples read and classified, ``shaded`` of them
+also given a gradient and lit); what the variant loses below its cap is its own overhead (brick
+tests and jumps, lanes waiting in packets, the loop).
 """
 
 from __future__ import annotations
@@ -21,19 +29,31 @@ import numpy as np
 
 from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
+from addon.core.opencl.gradients import build_gradient, plan_gradient
 from addon.core.opencl.programs import PROGRAMS, launch
-from addon.core.opencl.renderer import Renderer, choose_storage, make_params
+from addon.core.opencl.renderer import PARAMS_DTYPE, Renderer, choose_storage, make_params, shininess_define
 from addon.core.settings import RenderSettings
-from addon.core.transfer import LUT_SIZE
+from addon.core.transfer import LUT_SIZE, TransferFunction
 from addon.core.volume import Volume
+
+#: The ladder's rungs: what each adds to every sample of the one before.
+STAGES = ("trilinear read", "classification", "gradient read", "lighting and compositing")
 
 
 def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: float, offset: float,
-               rect: tuple[int, int, int, int]) -> np.ndarray:
+               rect: tuple[int, int, int, int], gradient_units: float = 1.0) -> np.ndarray:
     """The kernels' ``Params`` for one render, as :meth:`Renderer.render` fills them (no early termination:
     ``sample_only.cl`` takes every sample; one brick, since it skips none)."""
     basis = camera.basis(settings.width, settings.height)
-    return make_params(volume, basis, replace(settings, ert_threshold=1.0), scale, offset, rect, brick_dims=(1, 1, 1))
+    return make_params(volume, basis, replace(settings, ert_threshold=1.0), scale, offset, rect, brick_dims=(1, 1, 1),
+                       gradient_units=gradient_units)
+
+
+def _global_size(rw: int, rh: int, lanes: int, local) -> tuple[int, int]:
+    packets = -(-rw // lanes)  # one work-item per `lanes` adjacent pixels of a row
+    if local is None:
+        return packets, rh
+    return -(-packets // local[0]) * local[0], -(-rh // local[1]) * local[1]
 
 
 def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: RenderSettings,
@@ -90,11 +110,7 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     no_gradient = cl.Buffer(ctx, cl.mem_flags.READ_ONLY, size=16)  # sampling alone reads no gradient volume
     kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters,
                     no_gradient)
-    packets = -(-rw // lanes)  # one work-item per `lanes` adjacent pixels of a row
-    if local is None:
-        global_size = (packets, rh)
-    else:
-        global_size = (-(-packets // local[0]) * local[0], -(-rh // local[1]) * local[1])
+    global_size = _global_size(rw, rh, lanes, local)
     times = []
     for i in range(repeats + 1):  # the first launch warms caches and page mappings: not timed
         seconds = launch(cl, queue, kernel, global_size, local)
@@ -111,8 +127,114 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
             "build_options": list(built.options), "rect": list(rect), "notes": notes}
 
 
-def fractions(runs: list[dict], limit_per_s: float) -> list[dict]:
-    """Each run's samples per second (per sample taken and per trilinear read) against the limit."""
+def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camera: Camera,
+                 settings: RenderSettings, lanes: int, rounds: int = 3, variants: tuple[str, ...] = ()) -> dict:
+    """What each step of a sample costs on ``renderer``'s device: ``sample_only.cl`` at ``-DSTAGE=0..3``.
+
+    The rungs run in alternating rounds (after one untimed launch each) with the variants' storage,
+    lookup table and gradient volume (built as :class:`Renderer` builds it, or six reads where it
+    would not fit), at ``lanes`` rays per work-item.  Rung 3 lights and composites every sample,
+    which is BVR's work: its image is BVR's.  ``variants`` are rendered by ``renderer`` in the same
+    rounds, after the rungs, so their times and the limit's (rung 0) share the machine's state: on a
+    shared machine whose speed drifts, times taken minutes apart do not divide.
+
+    Returns
+    -------
+    dict
+        ``stages`` (one row per rung: ``stage``, ``adds``, ``kernel_s`` median, ``kernel_all_s``,
+        ``ns_per_sample``), ``costs_ns`` (per sample: ``read``, ``classify``, ``gradient``, ``lighting``:
+        the differences of consecutive rungs), ``samples``, ``lanes``, ``gradient`` (its storage, or why
+        none), ``build_options`` of the last rung, ``image`` (rung 3's, for the tests), ``renders`` (per
+        variant: ``parallel_s`` median kernel seconds, ``kernel_all_s``, ``samples_taken``,
+        ``samples_shaded``, ``lane_use``, ``build_options``).
+    """
+    cl = renderer.cl
+    ctx, queue, local = renderer.context, renderer.queue, renderer.local_size
+    array, cl_type, scale, offset, windowed = choose_storage(volume)
+    mf = cl.mem_flags
+    basis = camera.basis(settings.width, settings.height)
+    rect = box_footprint(basis, volume.box_min, volume.box_max)
+    _x0, _y0, rw, rh = rect
+    vol = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
+    table = np.ascontiguousarray(tf.step_table(volume.value_range, settings.step / tf.unit_step), dtype=np.float32)
+    lut = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=table)
+    storage = {"type": cl_type, "windowed": bool(windowed)}
+    if cl_type != "float":
+        storage["raw_span"] = int(array.max()) - int(array.min())
+    plan = plan_gradient(storage, int(array.size), renderer.max_alloc_bytes, int(renderer.device.global_mem_size))
+    grad = None
+    if plan.cl_type is not None:
+        grad, _seconds = build_gradient(cl, ctx, queue, PROGRAMS, vol, storage, volume.shape_xyz, scale, offset,
+                                        plan, PARAMS_DTYPE)
+    units = plan.unit_scale(scale) if grad is not None else 1.0
+    params = params_for(volume, camera, settings, scale, offset, rect, gradient_units=units)
+    index = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # the dense layout: unused
+    visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # nothing is skipped
+    out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
+    counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
+    defines = {"VOXEL_T": cl_type, "VOXEL_FLOAT": int(cl_type == "float"), "VOXEL_WINDOWED": int(windowed),
+               "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": 0, "LANES": int(lanes),
+               "GRADIENT_VOLUME": int(grad is not None), "GRAD_T": plan.cl_type if grad is not None else "float4",
+               "GRAD_PACKED": int(grad is not None and plan.cl_type == "uint"),
+               "GRAD_INT": int(grad is not None and plan.cl_type == "short4"),
+               "SHININESS_INT": shininess_define(settings.shading.shininess)}
+    kernels = []
+    for stage in range(len(STAGES)):
+        built = PROGRAMS.get(ctx, "sample_only.cl", {**defines, "STAGE": stage}, kernel_name="sample_only")
+        built.kernel.set_args(vol, index, lut, params, visible, out, counters,
+                              grad if grad is not None else index)
+        kernels.append(built)
+    global_size = _global_size(rw, rh, int(lanes), local)
+    times: list[list[float]] = [[] for _ in STAGES]
+    renders: dict[str, dict] = {}
+    for r in range(rounds + 1):  # round 0 warms caches and page mappings: not timed
+        for stage, built in enumerate(kernels):
+            seconds = launch(cl, queue, built.kernel, global_size, local)
+            if r:
+                times[stage].append(seconds)
+        for variant in variants:
+            res = renderer.render(volume, tf, camera, settings, variant)
+            row = renders.setdefault(variant, {"kernel_all_s": []})
+            if r:
+                row["kernel_all_s"].append(res.kernel_s)
+            row.update(samples_taken=res.counters["samples_taken"], samples_shaded=res.counters["samples_shaded"],
+                       lane_use=res.counters.get("lane_use"), build_options=list(res.build_options))
+    for row in renders.values():
+        row["parallel_s"] = statistics.median(row["kernel_all_s"])
+    image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
+    counts = np.empty((rh, rw, 4), dtype=np.int32)
+    cl.enqueue_fill_buffer(queue, out, np.float32(0), 0, image.nbytes)
+    launch(cl, queue, kernels[-1].kernel, global_size, local)
+    cl.enqueue_copy(queue, image, out)
+    cl.enqueue_copy(queue, counts, counters)
+    queue.finish()
+    samples = int(counts[..., 0].astype(np.int64).sum())
+    medians = [statistics.median(t) for t in times]
+    ns = [m / samples * 1e9 if samples else None for m in medians]
+    rows = [{"stage": i, "adds": STAGES[i], "kernel_s": medians[i], "kernel_all_s": times[i], "ns_per_sample": ns[i]}
+            for i in range(len(STAGES))]
+    costs = None
+    if samples:  # a rung can measure below the one before it (noise): its step then costs nothing
+        costs = {"read": ns[0], "classify": max(ns[1] - ns[0], 0.0), "gradient": max(ns[2] - ns[1], 0.0),
+                 "lighting": max(ns[3] - ns[2], 0.0)}
+    return {"stages": rows, "costs_ns": costs, "samples": samples, "lanes": int(lanes), "rounds": rounds,
+            "gradient": {"type": plan.cl_type if grad is not None else None, "reason": plan.reason},
+            "build_options": list(kernels[-1].options), "image": image, "renders": renders}
+
+
+def cap(costs_ns: dict, taken: int, shaded: int) -> float | None:
+    """The fraction of the limit a variant's mix of samples allows at the ladder's costs per sample:
+    every sample taken is read and classified, the ``shaded`` ones also get a gradient and the lighting."""
+    if not costs_ns or not taken:
+        return None
+    read = costs_ns["read"]
+    spent = taken * (read + costs_ns["classify"]) + shaded * (costs_ns["gradient"] + costs_ns["lighting"])
+    return taken * read / spent if spent > 0 else None
+
+
+def fractions(runs: list[dict], limit_per_s: float, costs_ns: dict | None = None) -> list[dict]:
+    """Each run's samples per second (per sample taken and per trilinear read) against the limit, and
+    the cap its mix of samples allows at the ladder's ``costs_ns`` (:func:`cap`; ``None`` without one)."""
     out = []
     for row in runs:
         t = row.get("parallel_s")
@@ -125,5 +247,6 @@ def fractions(runs: list[dict], limit_per_s: float) -> list[dict]:
                     "samples_taken": row["samples_taken"], "samples_shaded": row["samples_shaded"],
                     "samples_per_s": per_taken, "fraction_per_sample": per_taken / limit_per_s,
                     "reads_per_s": reads / t, "fraction_per_read": reads / t / limit_per_s,
-                    "lane_use": row.get("lane_use")})
+                    "lane_use": row.get("lane_use"),
+                    "cap": cap(costs_ns, row["samples_taken"], row["samples_shaded"])})
     return out

@@ -6,11 +6,10 @@ the orchestration adds ``host`` and ``plan`` and writes ``<part>.json``.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from addon.core.camera import Camera
-from addon.core.settings import RenderSettings
+from addon.core.settings import CHOICES, RenderSettings
 from addon.core.transfer import preset_for
 
 from .config import Plan
@@ -124,11 +123,10 @@ def scaling(plan: Plan, out: Path, device) -> dict:
 def limit(plan: Plan, out: Path, device) -> dict:
     from addon.core.opencl.pool import parallel_renderer, sequential_renderer
 
-    from .limit import fractions, sample_only
+    from .limit import fractions, sample_only, stage_ladder
 
     par, par_info = parallel_renderer(device)
     seq, seq_info = sequential_renderer(device)
-    table = json.loads((out / "table1.json").read_text()) if (out / "table1.json").exists() else None
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     vols = _volumes([n for n in plan.table_volumes], plan)
     per_volume = []
@@ -137,11 +135,18 @@ def limit(plan: Plan, out: Path, device) -> dict:
         modes = [sample_only(par, bv.volume, cam, settings, plan.limit_repeats, lanes=n) for n in plan.limit_lanes]
         best = max(modes, key=lambda m: m["samples_per_s"] or 0)
         sequential = sample_only(seq, bv.volume, cam, settings, plan.limit_repeats) if seq else None
-        runs = [r for r in (table or {}).get("runs", []) if r["volume"] == bv.name]
+        # the variants render in the ladder's rounds, so each fraction divides times of the same minutes
+        ladder = stage_ladder(par, bv.volume, preset_for(bv.volume), cam, settings, best["lanes"],
+                              rounds=plan.limit_repeats, variants=tuple(CHOICES))
+        ladder.pop("image")
+        limit_per_s = ladder["samples"] / ladder["stages"][0]["kernel_s"]
+        runs = [{"volume": bv.name, "variant": name, **row} for name, row in ladder["renders"].items()]
         per_volume.append({"volume": bv.name, "modes": modes, "best": best, "sequential": sequential,
                            "speedup": (sequential["kernel_s"] / best["kernel_s"]) if sequential else None,
-                           "fractions": fractions(runs, best["samples_per_s"])})
-        _log(f"  limit: {bv.name} {best['samples_per_s'] / 1e6:.1f} M samples/s at best")
+                           "ladder": ladder, "limit_per_s": limit_per_s,
+                           "fractions": fractions(runs, limit_per_s, ladder["costs_ns"])})
+        costs = ", ".join(f"{k} {v:.1f}" for k, v in (ladder["costs_ns"] or {}).items())
+        _log(f"  limit: {bv.name} {best['samples_per_s'] / 1e6:.1f} M samples/s at best; ns per sample: {costs}")
     return {"devices": {"parallel": par_info, "sequential": seq_info}, "volumes": per_volume,
             "evic": [_evic_rate(par, bv.volume, plan.limit_repeats) for bv in vols], "settings": settings.to_dict()}
 

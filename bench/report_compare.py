@@ -15,8 +15,8 @@ DIFFERENCES = [
      "light, and fades lighting in with the gradient magnitude, so flat regions keep their unlit colour "
      "(`docs/model.md`); VTK shades from its renderer's automatic headlight with precomputed shading tables and "
      "no such fade, so nearly flat regions are lit (and darkened) in VTK where Volray leaves them unlit."),
-    ("**Gradient estimation.** Volray takes central differences of trilinear samples at every sample (six extra "
-     "reads per shaded sample); VTK computes one normal per voxel on the grid, encodes its direction into a "
+    ("**Gradient estimation.** Volray shades with the central differences of trilinear samples (on the dense "
+     "layout one trilinear read of its gradient volume per shaded sample, the same gradient as six reads); VTK computes one normal per voxel on the grid, encodes its direction into a "
      "table, and interpolates the shading of the eight corners: coarser normals, blockier highlights."),
     ("**Opacity correction.** Both scale opacity to the step against the same unit distance (Volray: "
      "`1 - (1 - a)^(step / unit step)`, composited as optical depth in float32; VTK: its scalar opacity unit "

@@ -13,6 +13,22 @@ from .report_compare import compare_md
 from .report_tables import _f, _table
 
 
+def _limit_why(f: dict, ladder: dict | None) -> str:
+    """Why a variant misses half the limit per sample taken: the cap its mix of samples allows at the
+    stage ladder's measured costs, and how much of the cap its own overhead leaves."""
+    shaded = f["samples_shaded"] / f["samples_taken"] if f["samples_taken"] else 0.0
+    busy = f", its lanes busy {f['lane_use']:.0%} of their trips" if f.get("lane_use") else ""
+    costs = (ladder or {}).get("costs_ns")
+    if not costs or not f.get("cap"):
+        return f"; {shaded:.0%} of its samples are shaded (a gradient read, the lighting, an exp each){busy}"
+    steps = (f"read {costs['read']:.1f} ns, classify {costs['classify']:.1f}, gradient {costs['gradient']:.1f}, "
+             f"lighting and compositing {costs['lighting']:.1f} per sample")
+    verdict = ("so half is out of reach for its mix of samples" if f["cap"] < 0.5 else
+               "so half is within its mix of samples; its own overhead (brick tests and jumps, waiting lanes, the "
+               "loop) loses the rest")
+    return (f"; {shaded:.0%} of its samples are shaded, and at the stage ladder's costs ({steps}) that mix caps it "
+            f"at {f['cap']:.2f}, {verdict}; it reaches {f['fraction_per_sample'] / f['cap']:.0%} of its cap{busy}")
+
 def _runs(t1: dict | None) -> dict:
     return {(r["volume"], r["variant"]): r for r in (t1 or {}).get("runs", [])}
 
@@ -102,13 +118,10 @@ def targets(t1, limit, vtk, cyc, imp) -> list[dict]:
     for v in (limit or {}).get("volumes", []):
         for f in v["fractions"]:
             if f["variant"] in VARIANTS:
-                shaded = f["samples_shaded"] / f["samples_taken"] if f["samples_taken"] else 0.0
-                why = ("" if f["fraction_per_sample"] >= 0.5 else
-                       f"; {shaded:.0%} of its samples are shaded (a gradient read, the lighting, an exp each)"
-                       + (f", its lanes busy {f['lane_use']:.0%} of their trips" if f.get("lane_use") else ""))
+                why = "" if f["fraction_per_sample"] >= 0.5 else _limit_why(f, v.get("ladder"))
                 add(f"{f['variant']} >= 50% of the trilinear limit per sample taken ({f['volume']})",
                     f["fraction_per_sample"], 0.5, f["fraction_per_sample"] >= 0.5,
-                    f"{f['samples_per_s'] / 1e6:.1f} M samples/s of {v['best']['samples_per_s'] / 1e6:.1f}; "
+                    f"{f['samples_per_s'] / 1e6:.1f} M samples/s of {v.get('limit_per_s', v['best']['samples_per_s']) / 1e6:.1f}; "
                     f"per trilinear read {f['fraction_per_read']:.2f}{why}")
     for e in (limit or {}).get("evic", []):
         add(f"EVIC >= 2 GB/s ({e['volume']})", e["gb_per_s"], 2.0, e["gb_per_s"] >= 2.0,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from addon.core import tables as core_tables
 
+from .limit import cap
 from .machine import header
 
 
@@ -148,16 +149,39 @@ def limit_md(li: dict, single: dict | None) -> str:
     for m in (single or {}).get("limit", []):
         rows.append([m["volume"], f"{m['mode']} (POCL_MAX_PTHREAD_COUNT=1)", _f(m["kernel_s"], 4),
                      _f(m["samples_per_s"] / 1e6, 1), ""])
-    parts += [_table(["volume", "mode", "kernel s", "M samples/s", ""], rows), "",
-              "### Each variant against the limit", "",
+    parts += [_table(["volume", "mode", "kernel s", "M samples/s", ""], rows), ""]
+    ladders = [v for v in li["volumes"] if v.get("ladder") and v["ladder"].get("costs_ns")]
+    if ladders:
+        lanes = sorted({v["ladder"]["lanes"] for v in ladders})
+        parts += ["### What each step of a sample costs (the stage ladder)", "",
+                  (f"`sample_only.cl -DSTAGE=0..3` at {'/'.join(map(str, lanes))} rays per work-item, the rungs in "
+                   "alternating rounds: each adds one of the variants' steps to every sample (the variants' "
+                   "storage, lookup table and gradient volume); rung 3 is BVR's work and BVR's image. A step's "
+                   "cost is the difference of two rungs."), "",
+                  _table(["volume", "gradient", "read ns", "classify ns", "gradient ns", "lighting + compositing ns",
+                          "BVR's cap"],
+                         [[v["volume"], v["ladder"]["gradient"]["type"] or "six reads",
+                           *(_f(v["ladder"]["costs_ns"][k], 2) for k in ("read", "classify", "gradient", "lighting")),
+                           _f(cap(v["ladder"]["costs_ns"], 1, 1), 3)] for v in ladders]), "",
+                  ("A sample that is shaded costs its read, its classification, a gradient read and the lighting; "
+                   "one that is not, the first two. A variant that shades a share f of its samples can therefore "
+                   "reach at most read / (read + classify + f (gradient + lighting)) of the limit per sample "
+                   "taken: its cap below. BVR, ERT and ESS shade every sample (f = 1)."), ""]
+    parts += ["### Each variant against the limit", "",
               ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
-               "sample also reads the gradient volume once, k = 1, or six neighbours where there is none)."), ""]
+               "sample also reads the gradient volume once, k = 1, or six neighbours where there is none). The "
+               "variants rendered in the ladder's rounds, after its rungs, and the limit here is its rung 0, so a "
+               "fraction divides two times of the same minutes (this machine's speed drifts between parts)."), ""]
     rows = [[f["volume"], f["variant"], _f(f["parallel_s"], 4), _f(f["samples_per_s"] / 1e6, 1),
              _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3),
-             _f(f.get("lane_use"), 3), f"x{1 / f['lane_use']:.2f}" if f.get("lane_use") else "-"]
+             _f(f.get("lane_use"), 3), f"x{1 / f['lane_use']:.2f}" if f.get("lane_use") else "-",
+             _f(f.get("cap"), 3), _f(f["fraction_per_sample"] / f["cap"], 2) if f.get("cap") else "-"]
             for v in li["volumes"] for f in v["fractions"]]
     parts += [_table(["volume", "variant", "parallel s", "M samples/s", "fraction of limit", "M reads/s",
-                      "fraction per read", "lane use", "refill bound"], rows), "",
+                      "fraction per read", "lane use", "refill bound", "cap", "of cap"], rows), "",
+              ("Cap: the fraction of the limit the variant's own mix of shaded and unshaded samples allows at the "
+               "ladder's costs; of cap: how much of it the variant reaches (the rest is its own overhead: brick "
+               "tests and jumps, lanes waiting in packets, the loop)."), "",
               ("Lane use: the share of the packets' lane-iterations that took a sample or jumped (a packet loops "
                "until its busiest lane is done); the refill bound, 1 / lane use, is the most that handing idle "
                "lanes new rays could win. DELAY: not known from the counters (held lanes wait without a sample)."),

@@ -14,12 +14,21 @@
  * The samples are summed and written out so the compiler cannot drop the
  * reads.  Same arguments as the variants (KERNEL_ARGS), so the host launches
  * it like them; `lut` and `visible` are unused.
+ *
+ * -DSTAGE=1|2|3: the stage ladder (bench/limit.py), packets only.  Each rung adds one of the
+ * variants' steps to every sample, so the differences between rungs are what each step costs:
+ * 1 classifies (the variants' lookup table), 2 also reads the gradient (the variants' read: the
+ * gradient volume, or six samples), 3 also lights and composites it, which is BVR's work and
+ * BVR's image (the tests compare them).
  */
 #ifndef LANES
 #define LANES 1
 #endif
+#ifndef STAGE
+#define STAGE 0
+#endif
 
-#if LANES == 1
+#if LANES == 1 && STAGE == 0
 #include "volray.h"
 
 __kernel void sample_only(KERNEL_ARGS)
@@ -54,12 +63,26 @@ __kernel void sample_only(KERNEL_ARGS)
     while (any_lane(live)) {
         PACKET_POINTS
         vf s = sample_packet(G, P, x, y, z);
+#if STAGE >= 1
+        Colour c = classify_packet(lut, s);
+#endif
+#if STAGE == 1
+        s = c.r + c.g + c.b + c.tau;
+#elif STAGE == 2
+        vf gx, gy, gz;
+        gradient_packet(G, P, x, y, z, &gx, &gy, &gz);
+        s = c.r + c.g + c.b + c.tau + gx + gy + gz;
+#elif STAGE == 3
+        composite_packet(&acc, shade_packet(G, P, x, y, z, c, &k), c.tau, live);
+#endif
         sum = live ? sum + s : sum;
         taken += COUNT(live);
         i = live ? i + 1 : i;
         live = MASK(i < k.n);
     }
+#if STAGE < 3
     acc.r = sum;
+#endif
     PACKET_EPILOGUE
 }
 #endif

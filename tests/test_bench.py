@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,14 +132,21 @@ def test_sweep_pareto_and_error_split(quick_run: Path):
 
 
 def test_limit_fractions_use_samples_taken(quick_run: Path):
+    """Each fraction divides the variant's samples taken per second by rung 0's, both timed in the ladder's
+    rounds; the variants take the samples Table 1 counted."""
     limit = json.loads((quick_run / "limit.json").read_text())
     t1 = {(r["volume"], r["variant"]): r for r in json.loads((quick_run / "table1.json").read_text())["runs"]}
     for vol in limit["volumes"]:
-        best = vol["best"]["samples_per_s"]
-        assert best > 0 and vol["best"]["samples"] > 0
+        assert vol["best"]["samples_per_s"] > 0 and vol["best"]["samples"] > 0
+        ladder = vol["ladder"]
+        assert vol["limit_per_s"] == pytest.approx(ladder["samples"] / ladder["stages"][0]["kernel_s"])
+        assert {f["variant"] for f in vol["fractions"]} == set(ladder["renders"])
         for f in vol["fractions"]:
-            row = t1[(f["volume"], f["variant"])]
-            assert f["fraction_per_sample"] == pytest.approx(row["samples_taken"] / row["parallel_s"] / best)
+            row = ladder["renders"][f["variant"]]
+            assert row["samples_taken"] == t1[(f["volume"], f["variant"])]["samples_taken"]
+            assert len(row["kernel_all_s"]) == ladder["rounds"]
+            assert f["fraction_per_sample"] == pytest.approx(row["samples_taken"] / row["parallel_s"]
+                                                             / vol["limit_per_s"])
     assert all(e["gb_per_s"] > 0 for e in limit["evic"])
 
 
@@ -183,3 +191,66 @@ def test_vtk_part(tmp_path: Path):
     assert rows and all(r["vtk_s"] > 0 and r["best_s"] > 0 and r["image_rmse"] >= 0 for r in rows)
     assert all(r["variants"]["FAST"]["alternated_with_vtk"] and len(r["vtk_all_s"]) == r["rounds"] for r in rows)
     assert data["summary"]["geomean_ratio"] > 0 and data["colour_space"].startswith("linear premultiplied")
+
+
+def _ladder_volumes():
+    from addon.core.volume import Volume
+    from tests.volumes import shell
+
+    z, y, x = np.mgrid[:24, :24, :24].astype(np.float64) / 23
+    field = 0.5 + 0.25 * np.sin(7 * x + 1) * np.cos(5 * y) + 0.25 * np.sin(4 * z + 3 * x)
+    return {"uint8, packed gradients": Volume((255 * field).astype(np.uint8), name="ladder-u8"),
+            "int16, short4 gradients": Volume((-1000 + 4000 * field).astype(np.int16), name="ladder-i16"),
+            "float32 shell, float4 gradients": shell(24)}
+
+
+@pytest.mark.parametrize("case", list(_ladder_volumes()))
+def test_stage_ladder_top_rung_is_bvr(case: str):
+    """The ladder's last rung does BVR's work: BVR's image and BVR's samples, so the rungs below it
+    measure parts of what the variants really do."""
+    from addon.core.camera import Camera
+    from addon.core.opencl.devices import choose_device
+    from addon.core.opencl.renderer import Renderer
+    from addon.core.settings import RenderSettings
+    from bench.limit import STAGES, stage_ladder
+    from tests.volumes import TF
+
+    volume = _ladder_volumes()[case]
+    renderer = Renderer(choose_device().device, compact_storage=True)
+    camera, settings = Camera.orbit_volume(volume, 35.0, 25.0), RenderSettings(width=48, height=40, step=0.5)
+    bvr = renderer.render(volume, TF, camera, settings, "BVR")
+    ladder = stage_ladder(renderer, volume, TF, camera, settings, renderer.lanes, rounds=1)
+    assert [r["adds"] for r in ladder["stages"]] == list(STAGES)
+    assert ladder["samples"] == bvr.counters["samples_taken"] > 0
+    assert ladder["gradient"]["type"] == bvr.storage["gradient"]["type"]
+    assert np.abs(ladder["image"] - bvr.image).max() <= 1e-6
+    assert np.abs(bvr.image[..., 3]).max() > 0.1  # something was seen
+    assert all(v >= 0 for v in ladder["costs_ns"].values())
+
+
+def test_cap_follows_the_share_shaded():
+    from bench.limit import cap
+
+    costs = {"read": 8.0, "classify": 2.0, "gradient": 10.0, "lighting": 6.0}
+    assert cap(costs, 10, 10) == pytest.approx(8 / 26)      # BVR: every sample shaded
+    assert cap(costs, 10, 0) == pytest.approx(8 / 10)       # nothing shaded: read and classify only
+    assert cap(costs, 10, 0) > cap(costs, 10, 3) > cap(costs, 10, 10)
+    assert cap(None, 10, 10) is None and cap(costs, 0, 0) is None
+
+
+def test_limit_part_measures_the_stage_ladder(quick_run: Path):
+    from bench.limit import cap
+
+    limit = json.loads((quick_run / "limit.json").read_text())
+    t1 = {(r["volume"], r["variant"]): r for r in json.loads((quick_run / "table1.json").read_text())["runs"]}
+    for vol in limit["volumes"]:
+        ladder = vol["ladder"]
+        assert ladder["samples"] == t1[(vol["volume"], "BVR")]["samples_taken"]
+        assert ladder["lanes"] == vol["best"]["lanes"]
+        for f in vol["fractions"]:
+            assert f["cap"] == pytest.approx(cap(ladder["costs_ns"], f["samples_taken"], f["samples_shaded"]))
+    md = (quick_run / "limit.md").read_text()
+    assert "the stage ladder" in md and "| cap | of cap |" in md
+    targets = json.loads((quick_run / "targets.json").read_text())
+    missed = [t for t in targets if "trilinear limit" in t["target"] and not t["met"]]
+    assert all("caps it at" in t["detail"] for t in missed)
