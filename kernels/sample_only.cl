@@ -13,7 +13,7 @@
  *
  * The samples are summed and written out so the compiler cannot drop the
  * reads.  Same arguments as the variants (KERNEL_ARGS), so the host launches
- * it like them; `lut` and `visible` are unused.
+ * it like them; `visible` is unused, and `lut` and `grad` only by the ladder below.
  *
  * -DSTAGE=1|2|3: the stage ladder (bench/limit.py), packets only.  Each rung adds one of the
  * variants' steps to every sample, so the differences between rungs are what each step costs:
