@@ -29,9 +29,8 @@ import numpy as np
 
 from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
-from addon.core.opencl.gradients import build_gradient, plan_gradient
 from addon.core.opencl.programs import PROGRAMS, launch
-from addon.core.opencl.renderer import PARAMS_DTYPE, Renderer, choose_storage, make_params, shininess_define
+from addon.core.opencl.renderer import Renderer, choose_storage, kernel_defines, make_params
 from addon.core.settings import RenderSettings
 from addon.core.transfer import LUT_SIZE, TransferFunction
 from addon.core.volume import Volume
@@ -131,9 +130,9 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
                  settings: RenderSettings, lanes: int, rounds: int = 3, variants: tuple[str, ...] = ()) -> dict:
     """What each step of a sample costs on ``renderer``'s device: ``sample_only.cl`` at ``-DSTAGE=0..3``.
 
-    The rungs run in alternating rounds (after one untimed launch each) with the variants' storage,
-    lookup table and gradient volume (built as :class:`Renderer` builds it, or six reads where it
-    would not fit), at ``lanes`` rays per work-item.  Rung 3 lights and composites every sample,
+    The rungs run in alternating rounds (after one untimed launch each) on the buffers ``renderer``'s
+    variants read (:meth:`Renderer.dense_inputs`: its storage, step table and gradient volume, or six
+    reads where there is none), at ``lanes`` rays per work-item.  Rung 3 lights and composites every sample,
     which is BVR's work: its image is BVR's.  ``variants`` are rendered by ``renderer`` in the same
     rounds, after the rungs, so their times and the limit's (rung 0) share the machine's state: on a
     shared machine whose speed drifts, times taken minutes apart do not divide.
@@ -150,39 +149,22 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     """
     cl = renderer.cl
     ctx, queue, local = renderer.context, renderer.queue, renderer.local_size
-    array, cl_type, scale, offset, windowed = choose_storage(volume)
-    mf = cl.mem_flags
-    basis = camera.basis(settings.width, settings.height)
-    rect = box_footprint(basis, volume.box_min, volume.box_max)
+    # the renderer's own upload, step table and gradient volume: what its variants read, built once
+    inputs = renderer.dense_inputs(volume, tf.step_table(volume.value_range, settings.step / tf.unit_step))
+    rect = box_footprint(camera.basis(settings.width, settings.height), volume.box_min, volume.box_max)
     _x0, _y0, rw, rh = rect
-    vol = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
-    table = np.ascontiguousarray(tf.step_table(volume.value_range, settings.step / tf.unit_step), dtype=np.float32)
-    lut = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=table)
-    storage = {"type": cl_type, "windowed": bool(windowed)}
-    if cl_type != "float":
-        storage["raw_span"] = int(array.max()) - int(array.min())
-    plan = plan_gradient(storage, int(array.size), renderer.max_alloc_bytes, int(renderer.device.global_mem_size))
-    grad = None
-    if plan.cl_type is not None:
-        grad, _seconds = build_gradient(cl, ctx, queue, PROGRAMS, vol, storage, volume.shape_xyz, scale, offset,
-                                        plan, PARAMS_DTYPE)
-    units = plan.unit_scale(scale) if grad is not None else 1.0
-    params = params_for(volume, camera, settings, scale, offset, rect, gradient_units=units)
-    index = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # the dense layout: unused
+    units = inputs.gradient.unit_scale(inputs.scale) if inputs.gradient is not None else 1.0
+    params = params_for(volume, camera, settings, inputs.scale, inputs.offset, rect, gradient_units=units)
+    mf = cl.mem_flags
     visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # nothing is skipped
     out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
-    defines = {"VOXEL_T": cl_type, "VOXEL_FLOAT": int(cl_type == "float"), "VOXEL_WINDOWED": int(windowed),
-               "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": 0, "LANES": int(lanes),
-               "GRADIENT_VOLUME": int(grad is not None), "GRAD_T": plan.cl_type if grad is not None else "float4",
-               "GRAD_PACKED": int(grad is not None and plan.cl_type == "uint"),
-               "GRAD_INT": int(grad is not None and plan.cl_type == "short4"),
-               "SHININESS_INT": shininess_define(settings.shading.shininess)}
+    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes)
     kernels = []
     for stage in range(len(STAGES)):
-        built = PROGRAMS.get(ctx, "sample_only.cl", {**defines, "STAGE": stage}, kernel_name="sample_only")
-        built.kernel.set_args(vol, index, lut, params, visible, out, counters,
-                              grad if grad is not None else index)
+        built = renderer.programs.get(ctx, "sample_only.cl", {**defines, "STAGE": stage}, kernel_name="sample_only")
+        built.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters,
+                              inputs.grad if inputs.grad is not None else inputs.index)
         kernels.append(built)
     global_size = _global_size(rw, rh, int(lanes), local)
     times: list[list[float]] = [[] for _ in STAGES]
@@ -218,7 +200,8 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         costs = {"read": ns[0], "classify": max(ns[1] - ns[0], 0.0), "gradient": max(ns[2] - ns[1], 0.0),
                  "lighting": max(ns[3] - ns[2], 0.0)}
     return {"stages": rows, "costs_ns": costs, "samples": samples, "lanes": int(lanes), "rounds": rounds,
-            "gradient": {"type": plan.cl_type if grad is not None else None, "reason": plan.reason},
+            "gradient": {"type": inputs.gradient.cl_type if inputs.gradient is not None else None,
+                         "reason": inputs.storage.get("gradient", {}).get("reason", "six reads: no gradient volume")},
             "build_options": list(kernels[-1].options), "image": image, "renders": renders}
 
 

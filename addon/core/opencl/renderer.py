@@ -17,6 +17,7 @@ import hashlib
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -124,6 +125,35 @@ def lane_use(counts: np.ndarray, lanes: int) -> float | None:
 def shininess_define(shininess: float) -> int:
     """``SHININESS_INT`` for a specular power: the integer when it is one (taken by squaring), else 0 (``pow``)."""
     return int(shininess) if float(shininess).is_integer() and 1 <= shininess <= 1024 else 0
+
+
+def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: RenderSettings, lanes: int,
+                   sparse: bool = False) -> dict[str, object]:
+    """The build options of ``kernels/volray.h`` for one render (``docs/model.md``; all are recorded).
+
+    ``storage`` is the renderer's record of the uploaded values; ``gradient`` the plan of the gradient
+    volume the kernels read, ``None`` for six reads per shaded sample.
+    """
+    kind = gradient.cl_type if gradient is not None else None
+    return {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
+            "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
+            "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": int(lanes),
+            "GRADIENT_VOLUME": int(kind is not None), "GRAD_T": kind or "float4",
+            "GRAD_PACKED": int(kind == "uint"), "GRAD_INT": int(kind == "short4"),
+            "SHININESS_INT": shininess_define(settings.shading.shininess)}
+
+
+class DenseInputs(NamedTuple):
+    """What the kernels read of a dense volume on the device, as :meth:`Renderer.render` uploads it."""
+
+    vol: object          # pyopencl.Buffer of the values
+    index: object        # the (unused) sparse index argument
+    lut: object          # the step table
+    grad: object | None  # the gradient volume, None for six reads
+    gradient: GradientPlan | None
+    storage: dict
+    scale: float
+    offset: float
 
 
 def default_lanes(device) -> int:
@@ -467,6 +497,19 @@ class Renderer:
         self._gradient = (key, buf, plan, seconds)
         return buf, plan
 
+    def dense_inputs(self, volume: Volume, table: np.ndarray) -> DenseInputs:
+        """The device buffers a render of the dense ``volume`` with step table ``table`` reads: the
+        uploaded values, the table and the gradient volume (built on first use), the same ones
+        :meth:`render` uses and caches; for kernels other than the variants (``bench/limit.py``)."""
+        if volume.layout != "dense":
+            raise SettingsError(f"'{volume.name}' is not a dense volume")
+        vol_buf, index_buf, storage, scale, offset = self._volume_buffer(volume)
+        grad_buf, plan = None, None
+        if self.gradient_volume:
+            grad_buf, plan = self._gradient_buffer(volume, vol_buf, storage, scale, offset)
+        return DenseInputs(vol_buf, index_buf, self._table_buffer(table)[0], grad_buf,
+                           plan if grad_buf is not None else None, storage, scale, offset)
+
     def _table_buffer(self, table: np.ndarray):
         key = _table_key(table)
         buf = self._table.get(key)
@@ -581,14 +624,7 @@ class Renderer:
                              gradient_units=grad_plan.unit_scale(scale) if grad_buf is not None else 1.0,
                              macrocell_log2=self.macrocell_log2)
 
-        defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
-                   "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
-                   "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": self.lanes,
-                   "GRADIENT_VOLUME": int(grad_buf is not None),
-                   "GRAD_T": grad_plan.cl_type if grad_buf is not None else "float4",
-                   "GRAD_PACKED": int(grad_buf is not None and grad_plan.cl_type == "uint"),
-                   "GRAD_INT": int(grad_buf is not None and grad_plan.cl_type == "short4"),
-                   "SHININESS_INT": shininess_define(settings.shading.shininess)}
+        defines = kernel_defines(storage, grad_plan if grad_buf is not None else None, settings, self.lanes, sparse)
         kernel_variant = choice.variant if choice else variant
         source, local_size = SOURCES[kernel_variant], self.local_size
         if kernel_variant == "DELAY":
