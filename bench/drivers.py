@@ -19,6 +19,13 @@ keeps float32 for a driver and a compact gradient type (packed ``uint``, ``short
 was faster by :data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
 (:func:`addon.core.opencl.devices.preferred_storage`).
 
+Last, per driver at its chosen lanes, every variant renders each volume with packets of one, two
+and four rows of pixels (8 x 1, 4 x 2, 2 x 4 at 8 lanes), alternating; :func:`choose_packet` keeps
+the shape with the lowest geometric mean of kernel times where it beats one row by
+:data:`PACKET_MARGIN`, and the renderer follows it (:func:`addon.core.opencl.devices.preferred_packet`).
+Every shape casts the same rays, so the images must be identical; the rows record the largest
+difference, and each render's lane use (the share of the packets' lane trips that did work).
+
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
 
@@ -59,6 +66,15 @@ STORAGE_MARGIN = 1.10
 
 #: The variants the storage is chosen for (the defaults that users render with).
 STORAGE_VARIANTS: tuple[str, ...] = ("FAST", "AUTO")
+
+#: Rows of pixels per packet measured at a driver's lanes (those that divide them).
+PACKET_ROWS: tuple[int, ...] = (1, 2, 4)
+
+#: How much faster (geometric mean over every variant and volume) a packet shape must be to replace
+#: one row.  Smaller than :data:`MARGIN`: the shape changes no pixel, so a wrong pick costs only
+#: time, and a mean over 16 cases moves less than one case does.  Two alternating runs of 35 cases
+#: each on the AMD EPYC (PoCL) put 4 x 2 at x1.025 and x1.046 over 8 x 1, and 2 x 4 at x1.041 and x1.052.
+PACKET_MARGIN = 1.02
 
 #: The standing defaults, kept unless a measurement beats them by :data:`MARGIN`.
 STANDING_DRIVER = "Portable Computing Language"
@@ -173,6 +189,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                                       "the drivers alternate which goes first in each round"},
                "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
     results["storage_rows"] = storage_rows
+    results["packet_rows"] = _packet_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     results["choice"] = choose(results)
     return results
 
@@ -214,6 +231,78 @@ def _storage_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeat
             for r in pair.values():
                 r.release()
     return rows
+
+
+def _packet_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
+    """Every variant at each packet shape of :data:`PACKET_ROWS`, per driver at its lanes, the shapes
+    alternating (rotated) render by render."""
+    from addon.core.errors import VolrayError
+    from addon.core.opencl.renderer import Renderer
+
+    rows = []
+    for name, dev in found:
+        lanes = lanes_for.get(name, 1)
+        shapes = [r for r in PACKET_ROWS if lanes > 1 and lanes % r == 0]
+        if len(shapes) < 2:
+            continue
+        renderers = {r: Renderer(dev, lanes=lanes, compact_storage=True, packet_rows=r) for r in shapes}
+        try:
+            for bv in vols:
+                tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
+                for variant in CHOICES:
+                    try:
+                        first = {r: renderers[r].render(bv.volume, tf, cam, settings, variant) for r in shapes}
+                        times: dict[int, list[float]] = {r: [] for r in shapes}
+                        for k in range(repeats):
+                            for r in shapes[k % len(shapes):] + shapes[:k % len(shapes)]:
+                                times[r].append(renderers[r].render(bv.volume, tf, cam, settings, variant).kernel_s)
+                    except VolrayError as exc:
+                        _log(f"  drivers: packets {bv.name} {variant} on {name} failed: {exc}")
+                        continue
+                    base = first[shapes[0]].image
+                    for r in shapes:
+                        rows.append({"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes,
+                                     "packet_rows": r, "kernel_s": statistics.median(times[r]), "times": times[r],
+                                     "lane_use": first[r].counters.get("lane_use"),
+                                     "max_abs_diff": float(abs(first[r].image - base).max())})
+                    _log(f"  drivers: packets {bv.name} {variant:5} on {_short(name)}: " + ", ".join(
+                        f"{lanes // r}x{r} {statistics.median(times[r]):.4f} s" for r in shapes))
+        finally:
+            for renderer in renderers.values():
+                renderer.release()
+    return rows
+
+
+def choose_packet(packet_rows: list[dict]) -> dict:
+    """Per driver: the packet rows with the lowest geometric mean of kernel times over the cases that
+    every shape rendered, where it beats one row by :data:`PACKET_MARGIN`; else one row.
+
+    Returns
+    -------
+    dict
+        platform -> ``{"packet_rows", "packet_lanes", "packet_s": {rows: s}, "packet_lane_use": {rows:
+        geometric mean of the renders' lane use}, "packet_cases"}``.
+    """
+    groups: dict[str, dict[tuple, dict[int, dict]]] = {}
+    for r in packet_rows:
+        if r.get("kernel_s"):
+            groups.setdefault(r["platform"], {}).setdefault((r["volume"], r["variant"]), {})[r["packet_rows"]] = r
+    out: dict[str, dict] = {}
+    for platform, by_case in sorted(groups.items()):
+        shapes = sorted({n for got in by_case.values() for n in got})
+        cases = [c for c, got in by_case.items() if all(n in got for n in shapes)]
+        if not cases or 1 not in shapes:
+            continue
+        geo = {n: _geomean([by_case[c][n]["kernel_s"] for c in cases]) for n in shapes}
+        use = {n: _geomean(u) for n in shapes
+               if (u := [by_case[c][n]["lane_use"] for c in cases if by_case[c][n].get("lane_use")])}
+        best = min(shapes, key=lambda n: geo[n])
+        if geo[1] < PACKET_MARGIN * geo[best]:
+            best = 1  # not clearly beaten
+        out[platform] = {"packet_rows": best, "packet_lanes": by_case[cases[0]][best]["lanes"],
+                         "packet_s": {str(n): geo[n] for n in shapes},
+                         "packet_lane_use": {str(n): use[n] for n in use}, "packet_cases": len(cases)}
+    return out
 
 
 def choose_storage(storage_rows: list[dict]) -> dict:
@@ -310,8 +399,16 @@ def choose(results: dict) -> dict:
                 reasons.append(f"{platform}, volumes with {kind} gradients ({', '.join(t['volumes'])}): {pick} storage "
                                f"(FAST/AUTO compact {t['compact']:.3f} s, float32 {t['float']:.3f} s; float32 needs "
                                f"x{STORAGE_MARGIN:.2f})")
+    for platform, entry in choose_packet(results.get("packet_rows") or []).items():
+        if platform in drivers and entry["packet_lanes"] == drivers[platform]["lanes"]:
+            drivers[platform].update(entry)
+            lanes, best, geo = entry["packet_lanes"], entry["packet_rows"], entry["packet_s"]
+            reasons.append(f"{platform}, {lanes} lanes: packets of {lanes // best}x{best} pixels (geometric mean of "
+                           f"every variant over {entry['packet_cases']} cases: " + ", ".join(
+                               f"{lanes // int(n)}x{n} {t:.3f} s" for n, t in geo.items())
+                           + f"; another shape than one row needs x{PACKET_MARGIN:.2f})")
     return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
-            "storage_margin": STORAGE_MARGIN, "reasons": reasons}
+            "storage_margin": STORAGE_MARGIN, "packet_margin": PACKET_MARGIN, "reasons": reasons}
 
 
 def choice_file(results: dict, host: dict) -> dict:
@@ -322,7 +419,7 @@ def choice_file(results: dict, host: dict) -> dict:
                                                     f"{s['step']}, {', '.join(results['variants'])}, median of "
                                                     f"{s['repeats']}"),
             **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "storage_margin",
-                                                 "reasons") if k in results["choice"]}}
+                                                 "packet_margin", "reasons") if k in results["choice"]}}
 
 
 def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
@@ -377,6 +474,23 @@ def drivers_md(results: dict) -> str:
                   f"{'x%.2f' % (r['compact_s'] / r['float_s']) if r['float_s'] else '-'} "
                   f"| {r['max_abs_diff']:.1e} |" for r in storage]
         parts += ["", "float32 / compact above 1: float32 was faster.", ""]
+    packets = results.get("packet_rows") or []
+    if packets:
+        shapes = sorted({r["packet_rows"] for r in packets})
+        by_case: dict[tuple, dict[int, dict]] = {}
+        for r in packets:
+            by_case.setdefault((r["volume"], r["variant"], r["platform"], r["lanes"]), {})[r["packet_rows"]] = r
+        parts += [("Packet shapes, per driver at its chosen lanes (the shapes alternating render by render; lane use: "
+                   "the share of the packets' lane trips that did work):"), "",
+                  "| volume | variant | driver | " + " | ".join(f"rows {n} s (lane use)" for n in shapes)
+                  + " | max abs diff |", "|---|---|---|" + "---:|" * (len(shapes) + 1)]
+        for (volume, variant, platform, lanes), got in by_case.items():
+            cells = [("-" if got.get(n) is None else f"{got[n]['kernel_s']:.4f}"
+                      + (f" ({got[n]['lane_use']:.3f})" if got[n].get("lane_use") else "")) for n in shapes]
+            diff = max(r["max_abs_diff"] for r in got.values())
+            parts.append(f"| {volume} | {variant} | {_short(platform)} {lanes} lanes | " + " | ".join(cells)
+                         + f" | {diff:.1e} |")
+        parts += ["", "rows n: packets of lanes / n by n pixels.", ""]
     choice = results.get("choice") or {}
     parts += [f"Choice (geometric mean over the {choice.get('cases', 0)} cases every driver rendered):", ""]
     parts += [f"- {line}" for line in choice.get("reasons", [])]

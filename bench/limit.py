@@ -48,11 +48,18 @@ def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: 
                        gradient_units=gradient_units)
 
 
-def _global_size(rw: int, rh: int, lanes: int, local) -> tuple[int, int]:
-    packets = -(-rw // lanes)  # one work-item per `lanes` adjacent pixels of a row
+def _global_size(rw: int, rh: int, lanes: int, rows: int, local) -> tuple[int, int]:
+    # one work-item per packet of lanes // rows x rows pixels, as Renderer._global_size
+    columns, rows = -(-rw // (lanes // rows)), -(-rh // rows)
     if local is None:
-        return packets, rh
-    return -(-packets // local[0]) * local[0], -(-rh // local[1]) * local[1]
+        return columns, rows
+    return -(-columns // local[0]) * local[0], -(-rows // local[1]) * local[1]
+
+
+def _packet_rows(renderer: Renderer, lanes: int) -> int:
+    """The renderer's packet shape where the lanes are its own (the variants' shape), else one row."""
+    rows = int(getattr(renderer, "packet_rows", 1) or 1)
+    return rows if lanes == getattr(renderer, "lanes", None) and lanes % rows == 0 else 1
 
 
 def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: RenderSettings,
@@ -95,8 +102,8 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     lanes = int(lanes or getattr(renderer, "lanes", 1) or 1)
     notes = []
     defines = {"VOXEL_T": cl_type, "VOXEL_FLOAT": int(cl_type == "float"), "VOXEL_WINDOWED": int(windowed),
-               "LUT_SIZE": LUT_SIZE,
-               "TVS_TEST_VALUE": 0, "LANES": lanes}
+               "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": 0, "LANES": lanes,
+               "PACKET_ROWS": _packet_rows(renderer, lanes)}
     try:
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")
     except KernelBuildError as exc:
@@ -104,12 +111,13 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
             raise
         notes.append(f"the {lanes}-lane build failed, so one ray per work-item was measured: {str(exc)[:200]}")
         lanes = defines["LANES"] = 1
+        defines["PACKET_ROWS"] = 1
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")
     kernel = built.kernel
     no_gradient = cl.Buffer(ctx, cl.mem_flags.READ_ONLY, size=16)  # sampling alone reads no gradient volume
     kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters,
                     no_gradient)
-    global_size = _global_size(rw, rh, lanes, local)
+    global_size = _global_size(rw, rh, lanes, defines["PACKET_ROWS"], local)
     times = []
     for i in range(repeats + 1):  # the first launch warms caches and page mappings: not timed
         seconds = launch(cl, queue, kernel, global_size, local)
@@ -159,14 +167,14 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # nothing is skipped
     out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
-    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes)
+    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=_packet_rows(renderer, lanes))
     kernels = []
     for stage in range(len(STAGES)):
         built = renderer.programs.get(ctx, "sample_only.cl", {**defines, "STAGE": stage}, kernel_name="sample_only")
         built.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters,
                               inputs.grad if inputs.grad is not None else inputs.index)
         kernels.append(built)
-    global_size = _global_size(rw, rh, int(lanes), local)
+    global_size = _global_size(rw, rh, int(lanes), defines["PACKET_ROWS"], local)
     times: list[list[float]] = [[] for _ in STAGES]
     renders: dict[str, dict] = {}
     for r in range(rounds + 1):  # round 0 warms caches and page mappings: not timed

@@ -186,4 +186,8 @@ def limit_md(li: dict, single: dict | None) -> str:
                "until its busiest lane is done); the refill bound, 1 / lane use, is the most that handing idle "
                "lanes new rays could win. DELAY: not known from the counters (held lanes wait without a sample)."),
               ""]
+    parallel = (li.get("devices") or {}).get("parallel") or {}
+    if parallel.get("packet"):
+        columns, rows_ = parallel["packet"]
+        parts += [f"Packets of {columns}x{rows_} pixels: {parallel.get('packet_reason', '')}.", ""]
     return "\n".join(parts)

@@ -2,11 +2,11 @@
  *
  * PoCL does not vectorise these kernels across work-items (the per-ray sample
  * loop has a data-dependent trip count, and its builtins are out-of-line
- * calls), so each work-item marches LANES adjacent pixels together in
- * floatLANES registers.  A lane whose ray is done, or whose branch is not
- * taken, is masked, exactly like a diverged GPU thread: the packet pays for
- * both sides of a divergent branch.  -DLANES=1 builds the same source for one
- * ray per work-item, the sequential baseline.
+ * calls), so each work-item marches LANES neighbouring pixels together in
+ * floatLANES registers (over PACKET_ROWS rows, below).  A lane whose ray is
+ * done, or whose branch is not taken, is masked, exactly like a diverged GPU
+ * thread: the packet pays for both sides of a divergent branch.  -DLANES=1
+ * builds the same source for one ray per work-item, the sequential baseline.
  *
  * Masks are the results of comparisons (vectors: -1 true; scalars: 1) and are
  * only ever used as the condition of ?:, so both widths behave alike.
@@ -38,6 +38,19 @@ typedef int8 vi;
 #else
 #error "LANES must be 1, 4 or 8 (16 crashed PoCL 3.0 at run time)"
 #endif
+
+/* A packet's pixels: PACKET_COLS x PACKET_ROWS of the rect, lane l at column l % PACKET_COLS and
+ * row l / PACKET_COLS.  Two rows (4 x 2 at 8 lanes) keep a packet's rays closer together than one
+ * row of eight, so their lengths and skip decisions differ less and fewer lanes idle. */
+#ifndef PACKET_ROWS
+#define PACKET_ROWS 1
+#endif
+#if LANES % PACKET_ROWS != 0
+#error "PACKET_ROWS must divide LANES"
+#endif
+#define PACKET_COLS (LANES / PACKET_ROWS)
+#define LANE_X(l) ((l) % PACKET_COLS)
+#define LANE_Y(l) ((l) / PACKET_COLS)
 
 /* Lane-wise access through unions: plain loads and stores that the compiler
  * keeps in registers, no vload/vstore calls. */
@@ -99,14 +112,14 @@ VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
     for (int l = 0; l < LANES; ++l) {
         float3 o, d, oi, di;
         float t;
-        int x = VR_MIN(gx + l, P->rect.x - 1);
-        int count = cast_ray(P, P->image.z + x, P->image.w + gy, &o, &d, &t);
+        int x = VR_MIN(gx + LANE_X(l), P->rect.x - 1), y = VR_MIN(gy + LANE_Y(l), P->rect.y - 1);
+        int count = cast_ray(P, P->image.z + x, P->image.w + y, &o, &d, &t);
         to_index(P, o, d, &oi, &di);
         ox.a[l] = oi.x; oy.a[l] = oi.y; oz.a[l] = oi.z;
         dx.a[l] = di.x; dy.a[l] = di.y; dz.a[l] = di.z;
         lx.a[l] = -d.x; ly.a[l] = -d.y; lz.a[l] = -d.z;
         t0.a[l] = t;
-        n.a[l] = gx + l < P->rect.x ? count : 0;
+        n.a[l] = gx + LANE_X(l) < P->rect.x && gy + LANE_Y(l) < P->rect.y ? count : 0;
     }
     Packet k = {ox.v, oy.v, oz.v, dx.v, dy.v, dz.v, 1.0f / dx.v, 1.0f / dy.v, 1.0f / dz.v, lx.v, ly.v, lz.v, t0.v, n.v};
     return k;
@@ -296,20 +309,20 @@ VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4
     r.v = a.r; g.v = a.g; b.v = a.b; al.v = -expm1(-a.depth);
     t.v = taken; s.v = shaded; k.v = skipped; e.v = stopped;
     for (int l = 0; l < LANES; ++l) {
-        if (gx + l >= P->rect.x) break;
-        int px = P->image.z + gx + l, py = P->image.w + gy;
-        out[py * P->image.x + px] = (float4)(r.a[l], g.a[l], b.a[l], al.a[l]);
-        counters[gy * P->rect.x + gx + l] = (int4)(t.a[l], s.a[l], k.a[l], e.a[l]);
+        int x = gx + LANE_X(l), y = gy + LANE_Y(l);
+        if (x >= P->rect.x || y >= P->rect.y) continue;
+        out[(P->image.w + y) * P->image.x + P->image.z + x] = (float4)(r.a[l], g.a[l], b.a[l], al.a[l]);
+        counters[y * P->rect.x + x] = (int4)(t.a[l], s.a[l], k.a[l], e.a[l]);
     }
 }
 
-/* Common prologue: one work-item per LANES adjacent pixels of a row of the rect. */
+/* Common prologue: one work-item per packet of PACKET_COLS x PACKET_ROWS pixels of the rect. */
 #define PACKET_PROLOGUE                                                        \
     const Params PP = P_in;                                                    \
     const Params *P = &PP;                                                     \
     Grid GG = grid_init(vol, index, grad);                                     \
     Grid *G = &GG;                                                             \
-    int gx = get_global_id(0) * LANES, gy = get_global_id(1);                  \
+    int gx = get_global_id(0) * PACKET_COLS, gy = get_global_id(1) * PACKET_ROWS; \
     if (gx >= P->rect.x || gy >= P->rect.y) return;                            \
     Packet k = cast_packet(P, gx, gy);                                         \
     float dt = P->origin.w;                                                    \

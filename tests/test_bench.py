@@ -251,6 +251,8 @@ def test_limit_part_measures_the_stage_ladder(quick_run: Path):
             assert f["cap"] == pytest.approx(cap(ladder["costs_ns"], f["samples_taken"], f["samples_shaded"]))
     md = (quick_run / "limit.md").read_text()
     assert "the stage ladder" in md and "| cap | of cap |" in md
+    columns, rows = limit["devices"]["parallel"]["packet"]  # the shape the variants and the ladder ran
+    assert f"Packets of {columns}x{rows} pixels: " in md
     targets = json.loads((quick_run / "targets.json").read_text())
     missed = [t for t in targets if "trilinear limit" in t["target"] and not t["met"]]
     assert all("caps it at" in t["detail"] for t in missed)

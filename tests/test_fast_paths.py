@@ -15,6 +15,7 @@ import pytest
 
 from addon.core.bricks import macrocell_visible
 from addon.core.camera import Camera
+from addon.core.errors import SettingsError
 from addon.core.metrics import image_error
 from addon.core.opencl.devices import choose_device
 from addon.core.opencl.gradients import plan_gradient
@@ -183,7 +184,7 @@ def test_delay_on_one_ray_per_work_item_votes_over_the_group_for_rbdvs_image(dev
     renderer = Renderer(device, lanes=1, delay_lanes=waiting)
     assert renderer.group_vote and renderer.delay_shape == (8, 8)
     volume = shell(32)
-    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    camera = Camera.orbit_volume(volume, 40.0, 25.0)
     settings = RenderSettings(width=37, height=29, step=0.5)  # groups that overhang the rect on both axes
     rbdv = renderer.render(volume, TF, camera, settings, "RBDV")
     delay = renderer.render(volume, TF, camera, settings, "DELAY")
@@ -285,6 +286,82 @@ def test_lane_use_counts_the_trips_of_each_packets_busiest_lane():
     assert use == pytest.approx((40 + 4 + 8) / (8 * (5 + 4 + 8)))
     assert lane_use(counts, 1) is None
     assert lane_use(np.full((1, 16, 4), 3, np.int32), 8) == 1.0
+
+
+def test_lane_use_of_packets_over_two_rows():
+    from addon.core.opencl.renderer import lane_use
+
+    counts = np.zeros((3, 5, 4), np.int32)
+    counts[0:2, 0:4, 0] = 6                  # one 4x2 packet, all lanes equally busy: 8 x 6 trips used
+    counts[0, 4, 0] = 3                      # the row's last packet: 1 busy lane of 8 for 3 trips
+    counts[2, 0, 2] = 2                      # the last row's packet: 1 lane jumping for 2 trips (row 4 padded)
+    assert lane_use(counts, 8, 2) == pytest.approx((48 + 3 + 2) / (8 * (6 + 3 + 2)))
+    # the same pixels as rows of eight: two packets each pad columns 5..7, the first is busy 6 trips
+    assert lane_use(counts, 8) == pytest.approx((48 + 3 + 2) / (8 * (6 + 6 + 2)))
+    assert lane_use(np.full((4, 4, 4), 3, np.int32), 8, 4) == 1.0  # 2x4 packets tile it exactly
+
+
+def test_every_packet_shape_casts_the_same_rays(device):
+    # a rect that no shape tiles (the packets overhang both edges), every variant, with skipping
+    volume = shell(32)
+    camera = Camera.orbit_volume(volume, 40.0, 25.0)
+    settings = RenderSettings(width=37, height=29, step=0.5)
+    shapes = {(8, 1): Renderer(device, lanes=8, packet_rows=1), (8, 2): Renderer(device, lanes=8, packet_rows=2),
+              (8, 4): Renderer(device, lanes=8, packet_rows=4), (4, 2): Renderer(device, lanes=4, packet_rows=2)}
+    for variant in ("BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST"):
+        results = {shape: r.render(volume, TF, camera, settings, variant) for shape, r in shapes.items()}
+        base = results[(8, 1)]
+        _x0, _y0, rw, rh = base.rect
+        assert rw % 2 and rh % 2, base.rect  # 27 x 27: the test needs packets over both edges of the rect
+        for shape, res in results.items():
+            assert np.abs(res.image - base.image).max() <= 1e-6, (variant, shape)  # measured: 0
+            for key in ("samples_taken", "samples_shaded", "bricks_skipped", "rays_terminated"):
+                assert res.counters[key] == base.counters[key], (variant, shape, key)
+    # the shape is the renderer's, recorded with its reason
+    assert shapes[(8, 2)].info["packet"] == [4, 2] and shapes[(8, 4)].info["packet"] == [2, 4]
+    assert all(r.info["packet_reason"] for r in shapes.values())
+    with pytest.raises(SettingsError, match="does not divide"):
+        Renderer(device, lanes=8, packet_rows=3)
+    assert Renderer(device, lanes=1, packet_rows=2).packet_rows == 1  # one ray per work-item: no packet
+
+
+def test_the_packet_shape_follows_what_was_measured(device):
+    from addon.core.opencl import devices
+
+    if not int(device.type) & int(devices.import_pyopencl().device_type.CPU):
+        pytest.skip("packet shapes are measured on CPU drivers")
+    name = device.platform.name.strip()
+    entry = {"lanes": 8, "packet_rows": 2, "packet_lanes": 8, "packet_s": {"1": 0.20, "2": 0.18, "4": 0.19},
+             "packet_lane_use": {"1": 0.93, "2": 0.96, "4": 0.96}}
+    measured = {"drivers": {name: entry}, "source": "bench/drivers.py", "machine": "M", "date": "D"}
+    choice = devices.preferred_packet(device, 8, measured)
+    assert choice.rows == 2 and "4x2 pixels per packet" in choice.reason and "lane use 0.96" in choice.reason
+    assert devices.preferred_packet(device, 4, measured).rows == 1       # measured at 8 lanes, not 4
+    assert devices.preferred_packet(device, 1, measured).rows == 1       # one ray per work-item
+    assert "not measured" in devices.preferred_packet(device, 8, {"drivers": {}}).reason
+    broken = {"drivers": {name: {**entry, "packet_rows": 3}}}
+    assert devices.preferred_packet(device, 8, broken).rows == 1         # not a divisor of the lanes
+    gpu = type("Gpu", (), {"platform": device.platform, "type": int(devices.import_pyopencl().device_type.GPU)})()
+    assert devices.preferred_packet(gpu, 8, measured).rows == 1
+
+
+def test_the_packet_choice_needs_its_margin():
+    from bench.drivers import PACKET_MARGIN, choose_packet
+
+    def rows(platform, times, use=(0.9, 0.95, 0.95)):
+        out = []
+        for case in ("a", "b"):
+            for n, t, u in zip((1, 2, 4), times, use):
+                out.append({"volume": case, "variant": "FAST", "platform": platform, "lanes": 8, "packet_rows": n,
+                            "kernel_s": t, "lane_use": u, "max_abs_diff": 0.0})
+        return out
+
+    clear = choose_packet(rows("P", (0.30, 0.25, 0.27)))["P"]
+    assert clear["packet_rows"] == 2 and clear["packet_cases"] == 2 and clear["packet_lanes"] == 8
+    assert clear["packet_lane_use"]["2"] == pytest.approx(0.95)
+    close = choose_packet(rows("P", (0.30, 0.30 / (PACKET_MARGIN * 0.999), 0.31)))["P"]
+    assert close["packet_rows"] == 1  # within the margin: one row stays
+    assert choose_packet(rows("P", (None, 0.2, 0.2))) == {}  # one row never rendered: nothing to compare with
 
 
 def test_renders_report_their_lane_use(device):

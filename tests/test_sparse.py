@@ -267,6 +267,20 @@ def test_every_variant_renders_the_same_image_on_both_layouts(renderer, pair, ca
 
 
 @needs_openvdb
+def test_every_packet_shape_renders_the_sparse_layout_alike(renderer, pair):
+    name, bricks, _dense = pair
+    camera = CAMERAS[min(CAMERAS)](bricks)
+    shapes = {n: Renderer(choose_device().device, lanes=8, packet_rows=n) for n in (1, 2, 4)}
+    for variant in ("BVR", "FAST"):
+        one_row = shapes[1].render(bricks, TF, camera, SETTINGS, variant)
+        for n in (2, 4):
+            other = shapes[n].render(bricks, TF, camera, SETTINGS, variant)
+            assert one_row.layout == other.layout == "sparse"
+            assert np.abs(one_row.image - other.image).max() <= PARITY, (name, variant, n)
+            assert one_row.counters["samples_taken"] == other.counters["samples_taken"]
+
+
+@needs_openvdb
 @pytest.mark.parametrize("cam", sorted(CAMERAS))
 def test_sparse_bvr_meets_the_float64_reference(renderer, pair, cam):
     _name, bricks, dense = pair

@@ -409,3 +409,59 @@ def lanes_reason(device, lanes: int) -> str:
     if choice.lanes == lanes:
         return choice.reason
     return f"{lanes} lanes as asked (the measured default would be {choice.lanes}: {choice.reason})"
+
+
+class PacketChoice(NamedTuple):
+    """How a packet's lanes lie on the image: ``rows`` rows of ``lanes // rows`` pixels, and why."""
+
+    rows: int
+    reason: str
+
+
+def preferred_packet(device, lanes: int, measured: dict | None = None) -> PacketChoice:
+    """The packet shape for ``lanes`` rays per work-item on ``device``: what ``bench/drivers.py`` measured.
+
+    A packet marches until its busiest lane is done, so pixels whose rays are alike waste fewer lane
+    trips: a packet of 4 x 2 pixels lies closer together than one row of 8, and its rays' lengths
+    and skip decisions differ less.  The shape changes no pixel (every lane casts the same ray).  The
+    default is one row (the standing shape); a driver's entry in ``cpu_drivers.json`` replaces it
+    where its ``packet_rows`` was measured faster at the same lanes (``packet_s`` per rows,
+    ``packet_lane_use`` the share of lane trips that did work).
+
+    Parameters
+    ----------
+    device : pyopencl.Device
+        The device the renderer runs on.
+    lanes : int
+        Its rays per work-item; one ray per work-item has no packet to shape.
+    measured : dict, optional
+        The measurements; default ``cpu_drivers.json`` beside this module.
+    """
+    if lanes <= 1:
+        return PacketChoice(1, "one ray per work-item: no packet")
+    cl = import_pyopencl()
+    if not int(device.type) & int(cl.device_type.CPU):
+        return PacketChoice(1, f"one row of {lanes}: not a CPU (bench/drivers.py measures CPU drivers only)")
+    measured = measured_cpu_drivers() if measured is None else measured
+    name = device.platform.name.strip()
+    entry = (measured.get("drivers") or {}).get(name) or {}
+    if "packet_rows" not in entry:
+        return PacketChoice(1, f"one row of {lanes}: {name}'s packet shapes not measured by bench/drivers.py")
+    try:
+        rows = int(entry["packet_rows"])
+        at = int(entry.get("packet_lanes", entry.get("lanes")))
+        times = {int(k): float(v) for k, v in (entry.get("packet_s") or {}).items()}
+        use = {int(k): float(v) for k, v in (entry.get("packet_lane_use") or {}).items()}
+    except (TypeError, ValueError) as exc:
+        log.warning("measured CPU drivers: packet shape for %s unreadable (%s); one row", name, exc)
+        return PacketChoice(1, f"one row of {lanes}: {name}'s packet measurement unreadable")
+    if at != lanes or rows < 1 or lanes % rows:
+        return PacketChoice(1, f"one row of {lanes}: {name}'s packet shapes were measured at {at} lanes")
+
+    def shape(r: int) -> str:
+        return f"{lanes // r}x{r}"
+
+    numbers = ", ".join(f"{shape(r)} {t:.3f} s" + (f" (lane use {use[r]:.2f})" if r in use else "")
+                        for r, t in sorted(times.items()))
+    return PacketChoice(rows, f"{shape(rows)} pixels per packet, measured on {name} (geometric mean of kernel "
+                              f"times: {numbers}); {_where(measured)}")

@@ -29,7 +29,7 @@ from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
-from .devices import describe, import_pyopencl, preferred_lanes, preferred_storage
+from .devices import PacketChoice, describe, import_pyopencl, preferred_lanes, preferred_packet, preferred_storage
 from .gradients import GradientPlan, build_gradient, plan_gradient
 from .programs import PROGRAMS, ProgramCache, launch
 
@@ -104,21 +104,24 @@ def default_local_size(device) -> tuple[int, int] | None:
     return POCL_LOCAL_SIZE if fits else None
 
 
-def lane_use(counts: np.ndarray, lanes: int) -> float | None:
+def lane_use(counts: np.ndarray, lanes: int, rows: int = 1) -> float | None:
     """Share of a render's packet lane-iterations that did work: what a lane refill could win back.
 
     ``counts`` is the kernel's ``(rows, columns, 4)`` counters of the rect (taken, shaded, jumps,
     stopped per pixel).  A live lane takes a sample or jumps on every trip of its packet's loop, and
-    the loop runs until its last lane is done, so a packet of ``lanes`` adjacent pixels (the last one
-    of a row padded with idle lanes) makes as many trips as its busiest lane.  ``1 / lane_use`` bounds
-    the speed-up of any scheme that hands idle lanes new rays.  ``None`` for one ray per work-item.
+    the loop runs until its last lane is done, so a packet of ``lanes`` pixels, ``lanes // rows``
+    columns by ``rows`` rows of the rect (the packets over the rect's edges padded with idle lanes),
+    makes as many trips as its busiest lane.  ``1 / lane_use`` bounds the speed-up of any scheme
+    that hands idle lanes new rays.  ``None`` for one ray per work-item.
     """
     if lanes <= 1 or counts.size == 0:
         return None
-    rows, cols = counts.shape[:2]
-    busy = np.zeros((rows, -(-cols // lanes) * lanes), dtype=np.int64)
-    busy[:, :cols] = counts[..., 0].astype(np.int64) + counts[..., 2]
-    trips = busy.reshape(rows, -1, lanes).max(axis=2).sum()
+    cols = lanes // rows
+    height, width = counts.shape[:2]
+    busy = np.zeros((-(-height // rows) * rows, -(-width // cols) * cols), dtype=np.int64)
+    busy[:height, :width] = counts[..., 0].astype(np.int64) + counts[..., 2]
+    packets = busy.reshape(busy.shape[0] // rows, rows, busy.shape[1] // cols, cols)
+    trips = packets.max(axis=(1, 3)).sum()
     return float(busy.sum() / (lanes * trips)) if trips else None
 
 
@@ -128,7 +131,7 @@ def shininess_define(shininess: float) -> int:
 
 
 def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: RenderSettings, lanes: int,
-                   sparse: bool = False) -> dict[str, object]:
+                   sparse: bool = False, packet_rows: int = 1) -> dict[str, object]:
     """The build options of ``kernels/volray.h`` for one render (``docs/model.md``; all are recorded).
 
     ``storage`` is the renderer's record of the uploaded values; ``gradient`` the plan of the gradient
@@ -138,7 +141,7 @@ def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: Rende
     return {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
             "VOXEL_WINDOWED": int(storage["windowed"]), "LAYOUT_SPARSE": int(sparse),
             "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": int(lanes),
-            "GRADIENT_VOLUME": int(kind is not None), "GRAD_T": kind or "float4",
+            "PACKET_ROWS": int(packet_rows), "GRADIENT_VOLUME": int(kind is not None), "GRAD_T": kind or "float4",
             "GRAD_PACKED": int(kind == "uint"), "GRAD_INT": int(kind == "short4"),
             "SHININESS_INT": shininess_define(settings.shading.shininess)}
 
@@ -300,12 +303,18 @@ class Renderer:
         :data:`DELAY_GROUP_SHAPE` unless ``local_size`` says otherwise): the threshold counts its
         work-items, default half the group.  The sequential baseline has groups of one, so there
         it shades at once (RBDV's rule).
+    packet_rows : int, optional
+        Rows of the image a packet's lanes cover (``lanes // packet_rows`` pixels each; a divisor of
+        ``lanes``); default what ``bench/drivers.py`` measured for the driver
+        (:func:`~.devices.preferred_packet`), one row where it measured nothing.  Every shape gives
+        the same image; ignored with one ray per work-item.
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool | None = None,
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
-                 gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None) -> None:
+                 gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None,
+                 packet_rows: int | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -314,6 +323,13 @@ class Renderer:
         # The sequential baseline marches one ray per work-item; the parallel
         # build packs LANES rays into the CPU's (or a GPU warp's) vector lanes.
         self.lanes = 1 if sequential else (lanes or default_lanes(device))
+        packet = preferred_packet(device, self.lanes)
+        if packet_rows and self.lanes > 1 and packet_rows != packet.rows:
+            packet = PacketChoice(packet_rows, f"{self.lanes // packet_rows}x{packet_rows} as asked (the measured "
+                                               f"default would be {packet.rows} row(s): {packet.reason})")
+        if self.lanes % packet.rows:
+            raise SettingsError(f"packet_rows {packet.rows} does not divide the packet's {self.lanes} lanes")
+        self.packet_rows = packet.rows
         self.footprint = footprint
         self.compact_storage = compact_storage
         self.gradient_volume = gradient_volume
@@ -337,7 +353,8 @@ class Renderer:
             self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {exc}; pick another device") from None
-        self.info = dict(describe(device), local_size=list(self.local_size) if self.local_size else None)
+        self.info = dict(describe(device), local_size=list(self.local_size) if self.local_size else None,
+                         packet=[self.lanes // self.packet_rows, self.packet_rows], packet_reason=packet.reason)
         self.max_alloc_bytes = int(max_alloc_bytes or device.max_mem_alloc_size)
         self._volume: tuple | None = None
         self._table: dict[str, object] = {}
@@ -624,7 +641,8 @@ class Renderer:
                              gradient_units=grad_plan.unit_scale(scale) if grad_buf is not None else 1.0,
                              macrocell_log2=self.macrocell_log2)
 
-        defines = kernel_defines(storage, grad_plan if grad_buf is not None else None, settings, self.lanes, sparse)
+        defines = kernel_defines(storage, grad_plan if grad_buf is not None else None, settings, self.lanes, sparse,
+                                 self.packet_rows)
         kernel_variant = choice.variant if choice else variant
         source, local_size = SOURCES[kernel_variant], self.local_size
         if kernel_variant == "DELAY":
@@ -657,7 +675,8 @@ class Renderer:
                     "bricks_skipped": int(totals[2]), "rays_terminated": int(totals[3]),
                     "rays_launched": int(rw * rh),
                     # DELAY's held lanes make trips without taking a sample: their packets' trips are not known here
-                    "lane_use": None if kernel_variant == "DELAY" or not (rw and rh) else lane_use(counts, self.lanes)}
+                    "lane_use": (None if kernel_variant == "DELAY" or not (rw and rh)
+                                 else lane_use(counts, self.lanes, self.packet_rows))}
         if sparse:
             stored = volume.stored_bricks
             counters.update(bricks_visible=int(visible[:stored].sum()), bricks_total=volume.box_bricks,
@@ -671,9 +690,9 @@ class Renderer:
                             layout=volume.layout, notes=notes)
 
     def _global_size(self, rw: int, rh: int, local_size: tuple[int, int] | None) -> tuple[int, int]:
-        """One work-item per packet of ``lanes`` pixels of a row, rounded up to whole work-groups
-        (OpenCL 1.2 needs uniform groups; work-items outside the rect write nothing)."""
-        rw = -(-rw // self.lanes)
+        """One work-item per packet (``lanes // packet_rows`` x ``packet_rows`` pixels), rounded up to
+        whole work-groups (OpenCL 1.2 needs uniform groups; work-items outside the rect write nothing)."""
+        rw, rh = -(-rw // (self.lanes // self.packet_rows)), -(-rh // self.packet_rows)
         if local_size is None:
             return rw, rh
         lx, ly = local_size
