@@ -13,18 +13,20 @@ times, and the drivers ordered by that mean; the standing defaults (PoCL, 8 lane
 beaten by :data:`MARGIN`.  The geometric mean weighs every (volume, variant) alike, so BVR's
 seconds do not drown FAST's tenths.
 
-Then, per driver at its chosen lanes, FAST and AUTO render each volume with compact integer storage
-and with float32 values (their gradient volume ``float4``), alternating; :func:`choose_storage`
-keeps float32 for a driver and a compact gradient type (packed ``uint``, ``short4``) only where it
-was faster by :data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
-(:func:`addon.core.opencl.devices.preferred_storage`).
+Then, per driver at its chosen lanes, every variant renders each volume with packets of one, two
+and four rows of pixels (8 x 1, 4 x 2, 2 x 4 at 8 lanes), rotating render by render;
+:func:`choose_packet` keeps the shape with the lowest geometric mean of kernel times where it beats
+one row by :data:`PACKET_MARGIN`, and the renderer follows it
+(:func:`addon.core.opencl.devices.preferred_packet`).  Every shape casts the same rays, so the
+images must be identical; the rows record the largest difference, and each render's lane use (the
+share of the packets' lane trips that did work).
 
-Last, per driver at its chosen lanes, every variant renders each volume with packets of one, two
-and four rows of pixels (8 x 1, 4 x 2, 2 x 4 at 8 lanes), alternating; :func:`choose_packet` keeps
-the shape with the lowest geometric mean of kernel times where it beats one row by
-:data:`PACKET_MARGIN`, and the renderer follows it (:func:`addon.core.opencl.devices.preferred_packet`).
-Every shape casts the same rays, so the images must be identical; the rows record the largest
-difference, and each render's lane use (the share of the packets' lane trips that did work).
+Last, per driver at its chosen lanes and packet shape (how the packets walk the volume decides which
+storage reads faster), FAST and AUTO render each volume with compact integer storage and with
+float32 values (their gradient volume ``float4``), alternating; :func:`choose_storage` keeps float32
+for a driver and a compact gradient type (packed ``uint``, ``short4``) only where it was faster by
+:data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
+(:func:`addon.core.opencl.devices.preferred_storage`).
 
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
@@ -180,7 +182,10 @@ def drivers(plan: Plan, out: Path, device) -> dict:
         renderer.release()
     partial = {"rows": rows}
     lanes_for = {p: d["lanes"] for p, d in choose(partial)["drivers"].items()}
-    storage_rows = _storage_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    # the packet shape before the storage: which storage reads faster depends on how the packets walk it
+    packet_rows = _packet_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows).items() if e["packet_lanes"] == lanes_for.get(p)}
+    storage_rows = _storage_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
                "volumes": [bv.name for bv in vols], "variants": list(CHOICES), "rows": rows,
                "settings": {**settings.to_dict(), "repeats": repeats, "camera": "Camera.orbit_volume",
@@ -189,13 +194,14 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                                       "the drivers alternate which goes first in each round"},
                "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
     results["storage_rows"] = storage_rows
-    results["packet_rows"] = _packet_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    results["packet_rows"] = packet_rows
     results["choice"] = choose(results)
     return results
 
 
-def _storage_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
-    """FAST and AUTO with compact and with float32 storage, per driver at its lanes, alternating render by render."""
+def _storage_rows(found, lanes_for: dict, rows_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
+    """FAST and AUTO with compact and with float32 storage, per driver at its lanes and packet shape, alternating
+    render by render."""
     from addon.core.errors import VolrayError
     from addon.core.opencl.renderer import Renderer
 
@@ -203,7 +209,8 @@ def _storage_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeat
     for name, dev in found:
         if name not in lanes_for:
             continue
-        pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact) for compact in (True, False)}
+        pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact, packet_rows=rows_for.get(name, 1))
+                for compact in (True, False)}
         try:
             for bv in vols:
                 tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
@@ -219,7 +226,7 @@ def _storage_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeat
                         continue
                     gradient = first[True].storage.get("gradient") or {}
                     row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
-                           "compact_type": first[True].storage["type"], "gradient_type": gradient.get("type"),
+                           "packet_rows": rows_for.get(name, 1), "compact_type": first[True].storage["type"], "gradient_type": gradient.get("type"),
                            "compact_s": statistics.median(times[True]), "float_s": statistics.median(times[False]),
                            "compact_times": times[True], "float_times": times[False],
                            "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
@@ -431,6 +438,11 @@ def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
     return path
 
 
+def _packet_text(row: dict) -> str:
+    rows = row.get("packet_rows")
+    return f", {row['lanes'] // rows}x{rows} packets" if rows and row["lanes"] > 1 else ""
+
+
 def _short(platform: str) -> str:
     return {"Portable Computing Language": "PoCL", "Intel(R) OpenCL": "Intel"}.get(platform, platform)
 
@@ -466,10 +478,12 @@ def drivers_md(results: dict) -> str:
                                       "against the first driver's image at the same lanes."), ""]
     storage = results.get("storage_rows") or []
     if storage:
-        parts += ["Storage, per driver at its chosen lanes (compact and float32 alternating render by render):", "",
+        parts += [("Storage, per driver at its chosen lanes and packet shape (compact and float32 alternating render "
+                   "by render):"), "",
                   "| volume | variant | driver | compact | compact s | float32 s | float32 / compact | max abs diff |",
                   "|---|---|---|---|---:|---:|---:|---:|"]
-        parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes | {r['compact_type']} + "
+        parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes"
+                  f"{_packet_text(r)} | {r['compact_type']} + "
                   f"{r['gradient_type']} | {r['compact_s']:.4f} | {r['float_s']:.4f} | "
                   f"{'x%.2f' % (r['compact_s'] / r['float_s']) if r['float_s'] else '-'} "
                   f"| {r['max_abs_diff']:.1e} |" for r in storage]

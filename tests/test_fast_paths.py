@@ -362,6 +362,15 @@ def test_the_packet_choice_needs_its_margin():
     close = choose_packet(rows("P", (0.30, 0.30 / (PACKET_MARGIN * 0.999), 0.31)))["P"]
     assert close["packet_rows"] == 1  # within the margin: one row stays
     assert choose_packet(rows("P", (None, 0.2, 0.2))) == {}  # one row never rendered: nothing to compare with
+    # the choice file gets the shape only at the lanes the driver was chosen for
+    from bench.drivers import choose
+
+    lanes_rows = [{"volume": v, "variant": var, "platform": "P", "lanes": n, "kernel_s": t}
+                  for v in ("a", "b") for var in ("FAST", "AUTO") for n, t in ((1, 0.9), (8, 0.3))]
+    merged = choose({"rows": lanes_rows, "packet_rows": rows("P", (0.30, 0.25, 0.27))})
+    assert merged["drivers"]["P"]["packet_rows"] == 2 and any("packets of 4x2" in r for r in merged["reasons"])
+    other = [{**r, "lanes": 4} for r in rows("P", (0.30, 0.25, 0.27))]
+    assert "packet_rows" not in choose({"rows": lanes_rows, "packet_rows": other})["drivers"]["P"]
 
 
 def test_renders_report_their_lane_use(device):
