@@ -56,6 +56,10 @@ def _global_size(rw: int, rh: int, lanes: int, rows: int, local) -> tuple[int, i
     return -(-columns // local[0]) * local[0], -(-rows // local[1]) * local[1]
 
 
+#: Packet shapes (rows of pixels) whose bare read the ladder also times: the limit is the fastest.
+READ_SHAPES: tuple[int, ...] = (1, 2, 4)
+
+
 def _packet_rows(renderer: Renderer, lanes: int) -> int:
     """The renderer's packet shape where the lanes are its own (the variants' shape), else one row."""
     rows = int(getattr(renderer, "packet_rows", 1) or 1)
@@ -141,16 +145,20 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     The rungs run in alternating rounds (after one untimed launch each) on the buffers ``renderer``'s
     variants read (:meth:`Renderer.dense_inputs`: its storage, step table and gradient volume, or six
     reads where there is none), at ``lanes`` rays per work-item.  Rung 3 lights and composites every sample,
-    which is BVR's work: its image is BVR's.  ``variants`` are rendered by ``renderer`` in the same
-    rounds, after the rungs, so their times and the limit's (rung 0) share the machine's state: on a
-    shared machine whose speed drifts, times taken minutes apart do not divide.
+    which is BVR's work: its image is BVR's.  The rungs use the variants' packet shape; rung 0 is also
+    timed at the other shapes of :data:`READ_SHAPES`, and the limit is the fastest of these bare reads.
+    ``variants`` are rendered by ``renderer`` in the same rounds, after the rungs, so their times and the
+    limit's share the machine's state: on a shared machine whose speed drifts, times taken minutes
+    apart do not divide.
 
     Returns
     -------
     dict
         ``stages`` (one row per rung: ``stage``, ``adds``, ``kernel_s`` median, ``kernel_all_s``,
         ``ns_per_sample``), ``costs_ns`` (per sample: ``read``, ``classify``, ``gradient``, ``lighting``:
-        the differences of consecutive rungs), ``samples``, ``lanes``, ``gradient`` (its storage, or why
+        the differences of consecutive rungs; ``fastest_read``: the limit's), ``reads`` (rung 0 per
+        ``packet_rows``), ``limit_s`` and ``limit_packet_rows`` (the fastest of them), ``packet_rows``
+        (the variants' shape), ``samples``, ``lanes``, ``gradient`` (its storage, or why
         none), ``build_options`` of the last rung, ``image`` (rung 3's, for the tests), ``renders`` (per
         variant: ``parallel_s`` median kernel seconds, ``kernel_all_s``, ``samples_taken``,
         ``samples_shaded``, ``lane_use``, ``build_options``).
@@ -167,21 +175,34 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # nothing is skipped
     out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
-    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=_packet_rows(renderer, lanes))
-    kernels = []
-    for stage in range(len(STAGES)):
-        built = renderer.programs.get(ctx, "sample_only.cl", {**defines, "STAGE": stage}, kernel_name="sample_only")
+    shape = _packet_rows(renderer, lanes)
+    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=shape)
+
+    def build(stage: int, rows: int):
+        built = renderer.programs.get(ctx, "sample_only.cl", {**defines, "STAGE": stage, "PACKET_ROWS": rows},
+                                      kernel_name="sample_only")
         built.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters,
                               inputs.grad if inputs.grad is not None else inputs.index)
-        kernels.append(built)
-    global_size = _global_size(rw, rh, int(lanes), defines["PACKET_ROWS"], local)
+        return built
+
+    kernels = [build(stage, shape) for stage in range(len(STAGES))]
+    global_size = _global_size(rw, rh, int(lanes), shape, local)
+    # rung 0 at the other packet shapes too: a shape that speeds the variants' shading can slow the bare
+    # read (measured: 8x1 reads 20% faster than 4x2 on PoCL), and the limit is the fastest read
+    others = [n for n in READ_SHAPES if n != shape and lanes > 1 and lanes % n == 0]
+    reads = {n: (build(0, n), _global_size(rw, rh, int(lanes), n, local)) for n in others}
     times: list[list[float]] = [[] for _ in STAGES]
+    read_times: dict[int, list[float]] = {n: [] for n in others}
     renders: dict[str, dict] = {}
     for r in range(rounds + 1):  # round 0 warms caches and page mappings: not timed
         for stage, built in enumerate(kernels):
             seconds = launch(cl, queue, built.kernel, global_size, local)
             if r:
                 times[stage].append(seconds)
+        for n, (built, size) in reads.items():
+            seconds = launch(cl, queue, built.kernel, size, local)
+            if r:
+                read_times[n].append(seconds)
         for variant in variants:
             res = renderer.render(volume, tf, camera, settings, variant)
             row = renders.setdefault(variant, {"kernel_all_s": []})
@@ -203,11 +224,16 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     ns = [m / samples * 1e9 if samples else None for m in medians]
     rows = [{"stage": i, "adds": STAGES[i], "kernel_s": medians[i], "kernel_all_s": times[i], "ns_per_sample": ns[i]}
             for i in range(len(STAGES))]
+    read_s = {shape: medians[0], **{n: statistics.median(t) for n, t in read_times.items()}}
+    fastest = min(read_s, key=lambda n: read_s[n])
     costs = None
     if samples:  # a rung can measure below the one before it (noise): its step then costs nothing
         costs = {"read": ns[0], "classify": max(ns[1] - ns[0], 0.0), "gradient": max(ns[2] - ns[1], 0.0),
-                 "lighting": max(ns[3] - ns[2], 0.0)}
+                 "lighting": max(ns[3] - ns[2], 0.0), "fastest_read": read_s[fastest] / samples * 1e9}
     return {"stages": rows, "costs_ns": costs, "samples": samples, "lanes": int(lanes), "rounds": rounds,
+            "packet_rows": shape, "reads": [{"packet_rows": n, "kernel_s": t, "kernel_all_s": read_times.get(n, times[0]),
+                                             "variants_shape": n == shape} for n, t in sorted(read_s.items())],
+            "limit_s": read_s[fastest], "limit_packet_rows": fastest,
             "gradient": {"type": inputs.gradient.cl_type if inputs.gradient is not None else None,
                          "reason": inputs.storage.get("gradient", {}).get("reason", "six reads: no gradient volume")},
             "build_options": list(kernels[-1].options), "image": image, "renders": renders}
@@ -220,7 +246,8 @@ def cap(costs_ns: dict, taken: int, shaded: int) -> float | None:
         return None
     read = costs_ns["read"]
     spent = taken * (read + costs_ns["classify"]) + shaded * (costs_ns["gradient"] + costs_ns["lighting"])
-    return taken * read / spent if spent > 0 else None
+    # against the limit, the fastest read of any packet shape (the variants' own shape may read slower)
+    return taken * costs_ns.get("fastest_read", read) / spent if spent > 0 else None
 
 
 def fractions(runs: list[dict], limit_per_s: float, costs_ns: dict | None = None) -> list[dict]:

@@ -135,11 +135,13 @@ def limit(plan: Plan, out: Path, device) -> dict:
         modes = [sample_only(par, bv.volume, cam, settings, plan.limit_repeats, lanes=n) for n in plan.limit_lanes]
         best = max(modes, key=lambda m: m["samples_per_s"] or 0)
         sequential = sample_only(seq, bv.volume, cam, settings, plan.limit_repeats) if seq else None
-        # the variants render in the ladder's rounds, so each fraction divides times of the same minutes
-        ladder = stage_ladder(par, bv.volume, preset_for(bv.volume), cam, settings, best["lanes"],
+        # the variants render in the ladder's rounds, so each fraction divides times of the same minutes; the
+        # ladder runs the variants' lanes (a mode of other lanes can win the bare read within the noise, and
+        # its shading rungs would then not be the variants' work)
+        ladder = stage_ladder(par, bv.volume, preset_for(bv.volume), cam, settings, par.lanes,
                               rounds=plan.limit_repeats, variants=tuple(CHOICES))
         ladder.pop("image")
-        limit_per_s = ladder["samples"] / ladder["stages"][0]["kernel_s"]
+        limit_per_s = ladder["samples"] / ladder["limit_s"]  # the fastest bare read of any packet shape
         runs = [{"volume": bv.name, "variant": name, **row} for name, row in ladder["renders"].items()]
         per_volume.append({"volume": bv.name, "modes": modes, "best": best, "sequential": sequential,
                            "speedup": (sequential["kernel_s"] / best["kernel_s"]) if sequential else None,

@@ -163,15 +163,39 @@ def limit_md(li: dict, single: dict | None) -> str:
                          [[v["volume"], v["ladder"]["gradient"]["type"] or "six reads",
                            *(_f(v["ladder"]["costs_ns"][k], 2) for k in ("read", "classify", "gradient", "lighting")),
                            _f(cap(v["ladder"]["costs_ns"], 1, 1), 3)] for v in ladders]), "",
+                  *([("A cost of 0: that rung measured no slower than the one below it (at the variants' packet "
+                      "shape the bare read, rung 0, can run slower than read + classify, rung 1, which does more "
+                      "work; the cause was not found), so the step's cost is not resolved here."), ""]
+                    if any(min(v["ladder"]["costs_ns"][k] for k in ("classify", "gradient", "lighting")) == 0
+                           for v in ladders) else []),
                   ("A sample that is shaded costs its read, its classification, a gradient read and the lighting; "
                    "one that is not, the first two. A variant that shades a share f of its samples can therefore "
-                   "reach at most read / (read + classify + f (gradient + lighting)) of the limit per sample "
+                   "reach at most limit read / (read + classify + f (gradient + lighting)) of the limit per sample "
                    "taken: its cap below. BVR, ERT and ESS shade every sample (f = 1)."), ""]
+        shaped = [v for v in ladders if len(v["ladder"].get("reads") or []) > 1]
+        if shaped:
+            lanes_of = {v["volume"]: v["ladder"]["lanes"] for v in shaped}
+
+            def shape_name(lanes: int, rows: int) -> str:
+                return f"{lanes // rows}x{rows}"
+
+            def read_cell(v: dict, r: dict) -> str:
+                mark = " (variants')" if r["variants_shape"] else ""
+                ns = r["kernel_s"] / v["ladder"]["samples"] * 1e9
+                return f"{shape_name(lanes_of[v['volume']], r['packet_rows'])}{mark} {ns:.2f}"
+
+            parts += [("The limit is the fastest bare read (rung 0) of any packet shape, timed in the same rounds: "
+                       "the shape that speeds the variants' shading can read slower on its own. ns per sample:"), "",
+                      _table(["volume", "rung 0 per packet shape", "limit"],
+                             [[v["volume"], ", ".join(read_cell(v, r) for r in v["ladder"]["reads"]),
+                               shape_name(lanes_of[v["volume"]], v["ladder"]["limit_packet_rows"])]
+                              for v in shaped]), ""]
     parts += ["### Each variant against the limit", "",
               ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
                "sample also reads the gradient volume once, k = 1, or six neighbours where there is none). The "
-               "variants rendered in the ladder's rounds, after its rungs, and the limit here is its rung 0, so a "
-               "fraction divides two times of the same minutes (this machine's speed drifts between parts)."), ""]
+               "variants rendered in the ladder's rounds, after its rungs, and the limit here is the fastest bare "
+               "read of those rounds, so a fraction divides two times of the same minutes (this machine's speed "
+               "drifts between parts)."), ""]
     rows = [[f["volume"], f["variant"], _f(f["parallel_s"], 4), _f(f["samples_per_s"] / 1e6, 1),
              _f(f["fraction_per_sample"], 3), _f(f["reads_per_s"] / 1e6, 1), _f(f["fraction_per_read"], 3),
              _f(f.get("lane_use"), 3), f"x{1 / f['lane_use']:.2f}" if f.get("lane_use") else "-",

@@ -132,14 +132,18 @@ def test_sweep_pareto_and_error_split(quick_run: Path):
 
 
 def test_limit_fractions_use_samples_taken(quick_run: Path):
-    """Each fraction divides the variant's samples taken per second by rung 0's, both timed in the ladder's
-    rounds; the variants take the samples Table 1 counted."""
+    """Each fraction divides the variant's samples taken per second by the fastest bare read's, both timed
+    in the ladder's rounds; the variants take the samples Table 1 counted."""
     limit = json.loads((quick_run / "limit.json").read_text())
     t1 = {(r["volume"], r["variant"]): r for r in json.loads((quick_run / "table1.json").read_text())["runs"]}
     for vol in limit["volumes"]:
         assert vol["best"]["samples_per_s"] > 0 and vol["best"]["samples"] > 0
         ladder = vol["ladder"]
-        assert vol["limit_per_s"] == pytest.approx(ladder["samples"] / ladder["stages"][0]["kernel_s"])
+        # the limit is the fastest bare read of any packet shape, the variants' own (rung 0) among them
+        reads = {r["packet_rows"]: r["kernel_s"] for r in ladder["reads"]}
+        assert reads[ladder["packet_rows"]] == ladder["stages"][0]["kernel_s"]
+        assert ladder["limit_s"] == min(reads.values()) and reads[ladder["limit_packet_rows"]] == ladder["limit_s"]
+        assert vol["limit_per_s"] == pytest.approx(ladder["samples"] / ladder["limit_s"])
         assert {f["variant"] for f in vol["fractions"]} == set(ladder["renders"])
         for f in vol["fractions"]:
             row = ladder["renders"][f["variant"]]
@@ -226,6 +230,10 @@ def test_stage_ladder_top_rung_is_bvr(case: str):
     assert np.abs(ladder["image"] - bvr.image).max() <= 1e-6
     assert np.abs(bvr.image[..., 3]).max() > 0.1  # something was seen
     assert all(v >= 0 for v in ladder["costs_ns"].values())
+    # the bare read at every packet shape that divides the lanes, the variants' own among them
+    shapes = {r["packet_rows"] for r in ladder["reads"]}
+    assert ladder["packet_rows"] == renderer.packet_rows in shapes
+    assert shapes == {n for n in (1, 2, 4) if renderer.lanes > 1 and renderer.lanes % n == 0} | {ladder["packet_rows"]}
 
 
 def test_cap_follows_the_share_shaded():
@@ -236,6 +244,8 @@ def test_cap_follows_the_share_shaded():
     assert cap(costs, 10, 0) == pytest.approx(8 / 10)       # nothing shaded: read and classify only
     assert cap(costs, 10, 0) > cap(costs, 10, 3) > cap(costs, 10, 10)
     assert cap(None, 10, 10) is None and cap(costs, 0, 0) is None
+    # the limit is a faster read at another packet shape: the cap is measured against it
+    assert cap({**costs, "fastest_read": 6.0}, 10, 10) == pytest.approx(6 / 26)
 
 
 def test_limit_part_measures_the_stage_ladder(quick_run: Path):
@@ -246,13 +256,15 @@ def test_limit_part_measures_the_stage_ladder(quick_run: Path):
     for vol in limit["volumes"]:
         ladder = vol["ladder"]
         assert ladder["samples"] == t1[(vol["volume"], "BVR")]["samples_taken"]
-        assert ladder["lanes"] == vol["best"]["lanes"]
+        assert ladder["lanes"] == limit["devices"]["parallel"]["lanes"]  # the variants' lanes
         for f in vol["fractions"]:
             assert f["cap"] == pytest.approx(cap(ladder["costs_ns"], f["samples_taken"], f["samples_shaded"]))
     md = (quick_run / "limit.md").read_text()
     assert "the stage ladder" in md and "| cap | of cap |" in md
     columns, rows = limit["devices"]["parallel"]["packet"]  # the shape the variants and the ladder ran
     assert f"Packets of {columns}x{rows} pixels: " in md
+    if columns * rows > 1:  # packets: the bare read was timed at every shape, and the limit is the fastest
+        assert "The limit is the fastest bare read" in md
     targets = json.loads((quick_run / "targets.json").read_text())
     missed = [t for t in targets if "trilinear limit" in t["target"] and not t["met"]]
     assert all("caps it at" in t["detail"] for t in missed)
