@@ -183,7 +183,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     partial = {"rows": rows}
     lanes_for = {p: d["lanes"] for p, d in choose(partial)["drivers"].items()}
     # the packet shape before the storage: which storage reads faster depends on how the packets walk it
-    packet_rows = _packet_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    packet_rows = _packet_shape_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows).items() if e["packet_lanes"] == lanes_for.get(p)}
     storage_rows = _storage_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
@@ -240,7 +240,7 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, vols, settings: Render
     return rows
 
 
-def _packet_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
+def _packet_shape_rows(found, lanes_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
     """Every variant at each packet shape of :data:`PACKET_ROWS`, per driver at its lanes, the shapes
     alternating (rotated) render by render."""
     from addon.core.errors import VolrayError

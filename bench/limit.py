@@ -30,7 +30,7 @@ import numpy as np
 from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
 from addon.core.opencl.programs import PROGRAMS, launch
-from addon.core.opencl.renderer import Renderer, choose_storage, kernel_defines, make_params
+from addon.core.opencl.renderer import Renderer, choose_storage, kernel_defines, make_params, packet_global_size
 from addon.core.settings import RenderSettings
 from addon.core.transfer import LUT_SIZE, TransferFunction
 from addon.core.volume import Volume
@@ -46,14 +46,6 @@ def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: 
     basis = camera.basis(settings.width, settings.height)
     return make_params(volume, basis, replace(settings, ert_threshold=1.0), scale, offset, rect, brick_dims=(1, 1, 1),
                        gradient_units=gradient_units)
-
-
-def _global_size(rw: int, rh: int, lanes: int, rows: int, local) -> tuple[int, int]:
-    # one work-item per packet of lanes // rows x rows pixels, as Renderer._global_size
-    columns, rows = -(-rw // (lanes // rows)), -(-rh // rows)
-    if local is None:
-        return columns, rows
-    return -(-columns // local[0]) * local[0], -(-rows // local[1]) * local[1]
 
 
 #: Packet shapes (rows of pixels) whose bare read the ladder also times: the limit is the fastest.
@@ -121,7 +113,7 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
     no_gradient = cl.Buffer(ctx, cl.mem_flags.READ_ONLY, size=16)  # sampling alone reads no gradient volume
     kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters,
                     no_gradient)
-    global_size = _global_size(rw, rh, lanes, defines["PACKET_ROWS"], local)
+    global_size = packet_global_size(rw, rh, lanes, defines["PACKET_ROWS"], local)
     times = []
     for i in range(repeats + 1):  # the first launch warms caches and page mappings: not timed
         seconds = launch(cl, queue, kernel, global_size, local)
@@ -186,11 +178,11 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         return built
 
     kernels = [build(stage, shape) for stage in range(len(STAGES))]
-    global_size = _global_size(rw, rh, int(lanes), shape, local)
+    global_size = packet_global_size(rw, rh, int(lanes), shape, local)
     # rung 0 at the other packet shapes too: a shape that speeds the variants' shading can slow the bare
     # read (measured: 8x1 reads 20% faster than 4x2 on PoCL), and the limit is the fastest read
     others = [n for n in READ_SHAPES if n != shape and lanes > 1 and lanes % n == 0]
-    reads = {n: (build(0, n), _global_size(rw, rh, int(lanes), n, local)) for n in others}
+    reads = {n: (build(0, n), packet_global_size(rw, rh, int(lanes), n, local)) for n in others}
     times: list[list[float]] = [[] for _ in STAGES]
     read_times: dict[int, list[float]] = {n: [] for n in others}
     renders: dict[str, dict] = {}

@@ -148,7 +148,7 @@ def limit(plan: Plan, out: Path, device) -> dict:
                            "ladder": ladder, "limit_per_s": limit_per_s,
                            "fractions": fractions(runs, limit_per_s, ladder["costs_ns"])})
         costs = ", ".join(f"{k} {v:.1f}" for k, v in (ladder["costs_ns"] or {}).items())
-        _log(f"  limit: {bv.name} {best['samples_per_s'] / 1e6:.1f} M samples/s at best; ns per sample: {costs}")
+        _log(f"  limit: {bv.name} {limit_per_s / 1e6:.1f} M samples/s (the fastest bare read); ns per sample: {costs}")
     return {"devices": {"parallel": par_info, "sequential": seq_info}, "volumes": per_volume,
             "evic": [_evic_rate(par, bv.volume, plan.limit_repeats) for bv in vols], "settings": settings.to_dict()}
 

@@ -16,8 +16,9 @@ DIFFERENCES = [
      "(`docs/model.md`); VTK shades from its renderer's automatic headlight with precomputed shading tables and "
      "no such fade, so nearly flat regions are lit (and darkened) in VTK where Volray leaves them unlit."),
     ("**Gradient estimation.** Volray shades with the central differences of trilinear samples (on the dense "
-     "layout one trilinear read of its gradient volume per shaded sample, the same gradient as six reads); VTK computes one normal per voxel on the grid, encodes its direction into a "
-     "table, and interpolates the shading of the eight corners: coarser normals, blockier highlights."),
+     "layout one trilinear read of its gradient volume per shaded sample, the same gradient as six reads); VTK "
+     "computes one normal per voxel on the grid, encodes its direction into a table, and interpolates the "
+     "shading of the eight corners: coarser normals, blockier highlights."),
     ("**Opacity correction.** Both scale opacity to the step against the same unit distance (Volray: "
      "`1 - (1 - a)^(step / unit step)`, composited as optical depth in float32; VTK: its scalar opacity unit "
      "distance, in 15-bit fixed point), so faint, thin layers round differently."),

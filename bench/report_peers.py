@@ -23,11 +23,14 @@ def _limit_why(f: dict, ladder: dict | None) -> str:
         return f"; {shaded:.0%} of its samples are shaded (a gradient read, the lighting, an exp each){busy}"
     steps = (f"read {costs['read']:.1f} ns, classify {costs['classify']:.1f}, gradient {costs['gradient']:.1f}, "
              f"lighting and compositing {costs['lighting']:.1f} per sample")
+    if costs.get("fastest_read") is not None and costs["fastest_read"] < costs["read"]:
+        steps += f"; the limit reads a sample in {costs['fastest_read']:.1f} ns at another packet shape"
     verdict = ("so half is out of reach for its mix of samples" if f["cap"] < 0.5 else
                "so half is within its mix of samples; its own overhead (brick tests and jumps, waiting lanes, the "
                "loop) loses the rest")
     return (f"; {shaded:.0%} of its samples are shaded, and at the stage ladder's costs ({steps}) that mix caps it "
             f"at {f['cap']:.2f}, {verdict}; it reaches {f['fraction_per_sample'] / f['cap']:.0%} of its cap{busy}")
+
 
 def _runs(t1: dict | None) -> dict:
     return {(r["volume"], r["variant"]): r for r in (t1 or {}).get("runs", [])}

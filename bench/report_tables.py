@@ -174,22 +174,17 @@ def limit_md(li: dict, single: dict | None) -> str:
                    "taken: its cap below. BVR, ERT and ESS shade every sample (f = 1)."), ""]
         shaped = [v for v in ladders if len(v["ladder"].get("reads") or []) > 1]
         if shaped:
-            lanes_of = {v["volume"]: v["ladder"]["lanes"] for v in shaped}
-
-            def shape_name(lanes: int, rows: int) -> str:
-                return f"{lanes // rows}x{rows}"
-
-            def read_cell(v: dict, r: dict) -> str:
+            def read_cell(ladder: dict, r: dict) -> str:
                 mark = " (variants')" if r["variants_shape"] else ""
-                ns = r["kernel_s"] / v["ladder"]["samples"] * 1e9
-                return f"{shape_name(lanes_of[v['volume']], r['packet_rows'])}{mark} {ns:.2f}"
+                ns = r["kernel_s"] / ladder["samples"] * 1e9
+                return f"{ladder['lanes'] // r['packet_rows']}x{r['packet_rows']}{mark} {ns:.2f}"
 
             parts += [("The limit is the fastest bare read (rung 0) of any packet shape, timed in the same rounds: "
                        "the shape that speeds the variants' shading can read slower on its own. ns per sample:"), "",
                       _table(["volume", "rung 0 per packet shape", "limit"],
-                             [[v["volume"], ", ".join(read_cell(v, r) for r in v["ladder"]["reads"]),
-                               shape_name(lanes_of[v["volume"]], v["ladder"]["limit_packet_rows"])]
-                              for v in shaped]), ""]
+                             [[v["volume"], ", ".join(read_cell(v["ladder"], r) for r in v["ladder"]["reads"]),
+                               f"{v['ladder']['lanes'] // v['ladder']['limit_packet_rows']}x"
+                               + str(v["ladder"]["limit_packet_rows"])] for v in shaped]), ""]
     parts += ["### Each variant against the limit", "",
               ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
                "sample also reads the gradient volume once, k = 1, or six neighbours where there is none). The "

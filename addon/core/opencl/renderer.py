@@ -125,6 +125,18 @@ def lane_use(counts: np.ndarray, lanes: int, rows: int = 1) -> float | None:
     return float(busy.sum() / (lanes * trips)) if trips else None
 
 
+def packet_global_size(rw: int, rh: int, lanes: int, rows: int,
+                       local_size: tuple[int, int] | None) -> tuple[int, int]:
+    """The launch size for a ``rw`` x ``rh`` rect: one work-item per packet (``lanes // rows`` x ``rows``
+    pixels), rounded up to whole work-groups (OpenCL 1.2 needs uniform groups; work-items outside the
+    rect write nothing)."""
+    columns, rows = -(-rw // (lanes // rows)), -(-rh // rows)
+    if local_size is None:
+        return columns, rows
+    lx, ly = local_size
+    return -(-columns // lx) * lx, -(-rows // ly) * ly
+
+
 def shininess_define(shininess: float) -> int:
     """``SHININESS_INT`` for a specular power: the integer when it is one (taken by squaring), else 0 (``pow``)."""
     return int(shininess) if float(shininess).is_integer() and 1 <= shininess <= 1024 else 0
@@ -690,13 +702,7 @@ class Renderer:
                             layout=volume.layout, notes=notes)
 
     def _global_size(self, rw: int, rh: int, local_size: tuple[int, int] | None) -> tuple[int, int]:
-        """One work-item per packet (``lanes // packet_rows`` x ``packet_rows`` pixels), rounded up to
-        whole work-groups (OpenCL 1.2 needs uniform groups; work-items outside the rect write nothing)."""
-        rw, rh = -(-rw // (self.lanes // self.packet_rows)), -(-rh // self.packet_rows)
-        if local_size is None:
-            return rw, rh
-        lx, ly = local_size
-        return -(-rw // lx) * lx, -(-rh // ly) * ly
+        return packet_global_size(rw, rh, self.lanes, self.packet_rows, local_size)
 
     def release(self) -> None:
         """Drop every device buffer now instead of waiting for garbage collection."""
