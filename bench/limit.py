@@ -17,7 +17,7 @@ alternating rounds, so each step's cost per sample is the difference of two rung
 apart at most.  With those costs :func:`fractions` gives every variant the fraction of the limit
 its own mix of samples allows (``cap``: ``taken`` samples read and classified, ``shaded`` of them
 also given a gradient and lit); what the variant loses below its cap is its own overhead (brick
-tests and jumps, lanes waiting in packets, the loop).
+tests and jumps, lanes waiting in packets, each ray's setup, the loop).
 """
 
 from __future__ import annotations

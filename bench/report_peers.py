@@ -26,8 +26,8 @@ def _limit_why(f: dict, ladder: dict | None) -> str:
     if costs.get("fastest_read") is not None and costs["fastest_read"] < costs["read"]:
         steps += f"; the limit reads a sample in {costs['fastest_read']:.1f} ns at another packet shape"
     verdict = ("so half is out of reach for its mix of samples" if f["cap"] < 0.5 else
-               "so half is within its mix of samples; its own overhead (brick tests and jumps, waiting lanes, the "
-               "loop) loses the rest")
+               "so half is within its mix of samples; its own overhead (brick tests and jumps, waiting lanes, each "
+               "ray's setup, the loop) loses the rest")
     return (f"; {shaded:.0%} of its samples are shaded, and at the stage ladder's costs ({steps}) that mix caps it "
             f"at {f['cap']:.2f}, {verdict}; it reaches {f['fraction_per_sample'] / f['cap']:.0%} of its cap{busy}")
 

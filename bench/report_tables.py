@@ -200,7 +200,7 @@ def limit_md(li: dict, single: dict | None) -> str:
                       "fraction per read", "lane use", "refill bound", "cap", "of cap"], rows), "",
               ("Cap: the fraction of the limit the variant's own mix of shaded and unshaded samples allows at the "
                "ladder's costs; of cap: how much of it the variant reaches (the rest is its own overhead: brick "
-               "tests and jumps, lanes waiting in packets, the loop)."), "",
+               "tests and jumps, lanes waiting in packets, each ray's setup, the loop)."), "",
               ("Lane use: the share of the packets' lane-iterations that took a sample or jumped (a packet loops "
                "until its busiest lane is done); the refill bound, 1 / lane use, is the most that handing idle "
                "lanes new rays could win. DELAY: not known from the counters (held lanes wait without a sample)."),

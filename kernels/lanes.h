@@ -95,8 +95,22 @@ VR_INLINE int any_lane(vi m)
 VR_INLINE vf vmin(vf a, vf b) { return a < b ? a : b; }
 VR_INLINE vf vmax(vf a, vf b) { return a > b ? a : b; }
 
-/* One ray per lane, as the scalar cast_ray defines it; the rest of the packet
- * is padded with empty rays so the last packet of a row needs no special case. */
+/* One axis of the slab test on every lane (see slab): a lane whose ray is parallel to the slab
+ * keeps its interval and misses unless its origin lies inside (faces included). */
+VR_INLINE vi slab_packet(vf o, vf d, float lo, float hi, vf *tnear, vf *tfar)
+{
+    vi flat = MASK(d == 0.0f);
+    vf inv = 1.0f / (flat ? (vf)(1.0f) : d);
+    vf a = (lo - o) * inv, b = (hi - o) * inv;
+    *tnear = flat ? *tnear : vmax(*tnear, vmin(a, b));
+    *tfar = flat ? *tfar : vmin(*tfar, vmax(a, b));
+    return flat ? MASK(o >= lo) & MASK(o <= hi) : (vi)(-1);
+}
+
+/* One ray per lane, as the scalar cast_ray defines it, on whole vectors: the same operations in
+ * the same order, so every lane gets cast_ray's ray (a per-lane call cost 9% to 11% of FAST's time:
+ * a dozen scalar divisions a ray).  The rest of the packet is padded with empty rays so the last
+ * packet of a row needs no special case. */
 typedef struct {
     vf ox, oy, oz, dx, dy, dz;  /* index coordinates: p(t) = o + t d */
     vf ix, iy, iz;              /* 1 / d (empty space skipping's exits; unused where d is 0) */
@@ -107,21 +121,45 @@ typedef struct {
 
 VR_INLINE Packet cast_packet(const Params *P, int gx, int gy)
 {
-    uvf ox, oy, oz, dx, dy, dz, lx, ly, lz, t0;
-    uvi n;
-    for (int l = 0; l < LANES; ++l) {
-        float3 o, d, oi, di;
-        float t;
-        int x = VR_MIN(gx + LANE_X(l), P->rect.x - 1), y = VR_MIN(gy + LANE_Y(l), P->rect.y - 1);
-        int count = cast_ray(P, P->image.z + x, P->image.w + y, &o, &d, &t);
-        to_index(P, o, d, &oi, &di);
-        ox.a[l] = oi.x; oy.a[l] = oi.y; oz.a[l] = oi.z;
-        dx.a[l] = di.x; dy.a[l] = di.y; dz.a[l] = di.z;
-        lx.a[l] = -d.x; ly.a[l] = -d.y; lz.a[l] = -d.z;
-        t0.a[l] = t;
-        n.a[l] = gx + LANE_X(l) < P->rect.x && gy + LANE_Y(l) < P->rect.y ? count : 0;
+#define CP_X(l) (float)(P->image.z + VR_MIN(gx + LANE_X(l), P->rect.x - 1))
+#define CP_Y(l) (float)(P->image.w + VR_MIN(gy + LANE_Y(l), P->rect.y - 1))
+#define CP_IN(l) (gx + LANE_X(l) < P->rect.x && gy + LANE_Y(l) < P->rect.y ? -1 : 0)
+    vf px = LANE_VECTOR(vf, CP_X), py = LANE_VECTOR(vf, CP_Y);
+    vi inside = LANE_VECTOR(vi, CP_IN);
+#undef CP_X
+#undef CP_Y
+#undef CP_IN
+    vf u = 2.0f * (px + 0.5f) / (float)P->image.x - 1.0f;
+    vf v = 1.0f - 2.0f * (py + 0.5f) / (float)P->image.y;
+    vf offx = u * P->right.x + v * P->up.x;
+    vf offy = u * P->right.y + v * P->up.y;
+    vf offz = u * P->right.z + v * P->up.z;
+    vf ox, oy, oz, dx, dy, dz;
+    if (P->eye.w > 0.5f) {
+        ox = P->eye.x + offx; oy = P->eye.y + offy; oz = P->eye.z + offz;
+        dx = (vf)(P->forward.x); dy = (vf)(P->forward.y); dz = (vf)(P->forward.z);
+    } else {
+        vf fx = P->forward.x + offx, fy = P->forward.y + offy, fz = P->forward.z + offz;
+        vf r = rsqrt(fx * fx + fy * fy + fz * fz);
+        ox = (vf)(P->eye.x); oy = (vf)(P->eye.y); oz = (vf)(P->eye.z);
+        dx = fx * r; dy = fy * r; dz = fz * r;
     }
-    Packet k = {ox.v, oy.v, oz.v, dx.v, dy.v, dz.v, 1.0f / dx.v, 1.0f / dy.v, 1.0f / dz.v, lx.v, ly.v, lz.v, t0.v, n.v};
+    vf tnear = F0, tfar = (vf)(INFINITY);
+    vi hit = slab_packet(ox, dx, P->box_min.x, P->box_max.x, &tnear, &tfar)
+           & slab_packet(oy, dy, P->box_min.y, P->box_max.y, &tnear, &tfar)
+           & slab_packet(oz, dz, P->box_min.z, P->box_max.z, &tnear, &tfar);
+    hit &= MASK(tfar > tnear);
+    vf steps = (tfar - tnear) / P->origin.w - 0.5f;
+    steps = hit ? steps : F0;                  /* a miss may be inf or NaN: never converted */
+    steps = vmin(steps, (vf)((float)P->dims.w));
+    vi n = TO_VI(steps);                       /* ceil for positive values */
+    n = TO_VF(n) < steps ? n + 1 : n;
+    n = n < 0 ? V0 : (n > P->dims.w ? (vi)(P->dims.w) : n);
+    vf oix = (ox - P->origin.x) / P->spacing.x, oiy = (oy - P->origin.y) / P->spacing.y;
+    vf oiz = (oz - P->origin.z) / P->spacing.z;
+    vf dix = dx / P->spacing.x, diy = dy / P->spacing.y, diz = dz / P->spacing.z;
+    Packet k = {oix, oiy, oiz, dix, diy, diz, 1.0f / dix, 1.0f / diy, 1.0f / diz, -dx, -dy, -dz, tnear,
+                inside & hit ? n : V0};
     return k;
 }
 

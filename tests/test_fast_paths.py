@@ -325,6 +325,35 @@ def test_every_packet_shape_casts_the_same_rays(device):
     assert Renderer(device, lanes=1, packet_rows=2).packet_rows == 1  # one ray per work-item: no packet
 
 
+@pytest.mark.parametrize("camera", [
+    # along x exactly: rays parallel to the y and z faces (the slab test's d == 0 branch), the rect's
+    # margin pixels outside them
+    lambda v: Camera.orbit_volume(v, 0.0, 0.0, projection="orthographic"),
+    lambda v: Camera.orbit_volume(v, 90.0, 0.0, projection="orthographic"),
+    lambda v: Camera.orbit_volume(v, 33.0, -21.0),  # perspective: every ray its own direction
+], ids=["ortho-x", "ortho-y", "perspective"])
+def test_packets_cast_the_rays_of_cast_ray(device, camera):
+    # lanes.h casts a packet's rays on whole vectors; they must be volray.h's cast_ray, lane for lane.
+    # sample_only.cl with one ray per work-item calls cast_ray itself: the independent count.
+    from bench.limit import sample_only
+
+    volume = shell(24)
+    settings = RenderSettings(width=41, height=35, step=0.5)
+    one, packets = Renderer(device, lanes=1), Renderer(device, lanes=8, packet_rows=2)
+    cam = camera(volume)
+    scalar = sample_only(packets, volume, cam, settings, repeats=1, lanes=1)["samples"]
+    assert scalar > 0
+    assert sample_only(packets, volume, cam, settings, repeats=1, lanes=8)["samples"] == scalar
+    for variant in ("BVR", "FAST"):
+        a = one.render(volume, TF, cam, settings, variant)
+        b = packets.render(volume, TF, cam, settings, variant)
+        assert np.abs(a.image - b.image).max() <= 1e-6, variant  # measured: 0
+        for key in ("samples_taken", "samples_shaded", "bricks_skipped", "rays_terminated"):
+            assert a.counters[key] == b.counters[key], (variant, key)
+        if variant == "BVR":
+            assert b.counters["samples_taken"] == scalar
+
+
 def test_the_packet_shape_follows_what_was_measured(device):
     from addon.core.opencl import devices
 
