@@ -26,7 +26,11 @@ storage reads faster), FAST and AUTO render each volume with compact integer sto
 float32 values (their gradient volume ``float4``), alternating; :func:`choose_storage` keeps float32
 for a driver and a compact gradient type (packed ``uint``, ``short4``) only where it was faster by
 :data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
-(:func:`addon.core.opencl.devices.preferred_storage`).
+(:func:`addon.core.opencl.devices.preferred_storage`).  Before that, on the volumes whose
+``short4`` gradient records can also hold their values, FAST and AUTO render with separate and with
+fused records, alternating; :func:`choose_records` keeps fused records where they were faster by
+:data:`RECORDS_MARGIN` (:func:`addon.core.opencl.devices.preferred_records`), and the storage
+comparison's compact side uses them, so float32 must beat the fastest compact form.
 
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
@@ -68,6 +72,13 @@ STORAGE_MARGIN = 1.10
 
 #: The variants the storage is chosen for (the defaults that users render with).
 STORAGE_VARIANTS: tuple[str, ...] = ("FAST", "AUTO")
+
+#: How much faster fused gradient records (``short4`` records that also hold the values) must be to
+#: replace separate ones.  Smaller than :data:`STORAGE_MARGIN`: fusing changes no pixel and no memory,
+#: so a wrong pick costs only time.  Two alternating runs on the AMD EPYC (abdomen CT, FAST / AUTO)
+#: put fused over separate at x1.09 / x1.11 and x1.11 / x1.10 on Intel's driver, and at x0.96 / x1.07
+#: and x0.94 / x0.97 on PoCL.
+RECORDS_MARGIN = 1.05
 
 #: Rows of pixels per packet measured at a driver's lanes (those that divide them).
 PACKET_ROWS: tuple[int, ...] = (1, 2, 4)
@@ -142,8 +153,10 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     repeats = 1 if plan.quick else plan.repeats_real
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     platforms = [name for name, _ in found]
-    # compact storage as asked: the lanes and drivers are compared on one storage, whatever the rule says
-    renderers = {(name, lanes): Renderer(dev, lanes=lanes, compact_storage=True) for name, dev in found for lanes in LANES}
+    # compact storage and separate records as asked: the lanes and drivers are compared on one storage,
+    # whatever the rules say
+    renderers = {(name, lanes): Renderer(dev, lanes=lanes, compact_storage=True, fused_records=False)
+                 for name, dev in found for lanes in LANES}
     rows = []
     for bv in vols:
         tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
@@ -185,7 +198,11 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     # the packet shape before the storage: which storage reads faster depends on how the packets walk it
     packet_rows = _packet_shape_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows).items() if e["packet_lanes"] == lanes_for.get(p)}
-    storage_rows = _storage_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    # fused records before the storage: float32 must beat the fastest compact form to replace it
+    records_rows = _records_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
+    fused_for = {p: e["records"].get("short4") == "fused" for p, e in choose_records(records_rows).items()}
+    storage_rows = _storage_rows(found, lanes_for, rows_for, fused_for, vols, settings,
+                                 max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
                "volumes": [bv.name for bv in vols], "variants": list(CHOICES), "rows": rows,
                "settings": {**settings.to_dict(), "repeats": repeats, "camera": "Camera.orbit_volume",
@@ -194,14 +211,16 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                                       "the drivers alternate which goes first in each round"},
                "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
     results["storage_rows"] = storage_rows
+    results["records_rows"] = records_rows
     results["packet_rows"] = packet_rows
     results["choice"] = choose(results)
     return results
 
 
-def _storage_rows(found, lanes_for: dict, rows_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
-    """FAST and AUTO with compact and with float32 storage, per driver at its lanes and packet shape, alternating
-    render by render."""
+def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols, settings: RenderSettings,
+                  repeats: int) -> list[dict]:
+    """FAST and AUTO with compact and with float32 storage, per driver at its lanes and packet shape (compact with
+    the records ``fused_for`` chose: platform -> fused or not), alternating render by render."""
     from addon.core.errors import VolrayError
     from addon.core.opencl.renderer import Renderer
 
@@ -209,7 +228,8 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, vols, settings: Render
     for name, dev in found:
         if name not in lanes_for:
             continue
-        pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact, packet_rows=rows_for.get(name, 1))
+        pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact, packet_rows=rows_for.get(name, 1),
+                                  fused_records=fused_for.get(name, False))
                 for compact in (True, False)}
         try:
             for bv in vols:
@@ -226,14 +246,57 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, vols, settings: Render
                         continue
                     gradient = first[True].storage.get("gradient") or {}
                     row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
-                           "packet_rows": rows_for.get(name, 1), "compact_type": first[True].storage["type"], "gradient_type": gradient.get("type"),
+                           "packet_rows": rows_for.get(name, 1), "compact_type": first[True].storage["type"],
+                           "gradient_type": gradient.get("type"), "compact_fused": bool(gradient.get("fused")),
                            "compact_s": statistics.median(times[True]), "float_s": statistics.median(times[False]),
                            "compact_times": times[True], "float_times": times[False],
                            "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
                     rows.append(row)
                     _log(f"  drivers: storage {bv.name} {variant:4} on {_short(name)}: compact "
-                         f"{row['compact_type']}+{row['gradient_type']} {row['compact_s']:.4f} s, float32 "
+                         f"{_compact_text(row)} {row['compact_s']:.4f} s, float32 "
                          f"{row['float_s']:.4f} s")
+        finally:
+            for r in pair.values():
+                r.release()
+    return rows
+
+
+def _records_rows(found, lanes_for: dict, rows_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
+    """FAST and AUTO with separate and with fused gradient records, per driver at its lanes and packet shape, on
+    the volumes whose records can fuse (``short4`` of 16-bit values), alternating render by render."""
+    from addon.core.errors import VolrayError
+    from addon.core.opencl.renderer import Renderer
+
+    rows = []
+    for name, dev in found:
+        if name not in lanes_for:
+            continue
+        pair = {fused: Renderer(dev, lanes=lanes_for[name], compact_storage=True, packet_rows=rows_for.get(name, 1),
+                                fused_records=fused) for fused in (False, True)}
+        try:
+            for bv in vols:
+                tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
+                for variant in STORAGE_VARIANTS:
+                    try:
+                        first = {f: r.render(bv.volume, tf, cam, settings, variant) for f, r in pair.items()}
+                        if not (first[True].storage.get("gradient") or {}).get("fused"):
+                            break  # these records do not fuse: nothing to choose for this volume
+                        times: dict[bool, list[float]] = {False: [], True: []}
+                        for k in range(repeats):
+                            for f in ((False, True) if k % 2 == 0 else (True, False)):
+                                times[f].append(pair[f].render(bv.volume, tf, cam, settings, variant).kernel_s)
+                    except VolrayError as exc:
+                        _log(f"  drivers: records {bv.name} {variant} on {name} failed: {exc}")
+                        continue
+                    row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
+                           "packet_rows": rows_for.get(name, 1), "values": first[True].storage["type"],
+                           "gradient_type": first[True].storage["gradient"]["type"],
+                           "separate_s": statistics.median(times[False]), "fused_s": statistics.median(times[True]),
+                           "separate_times": times[False], "fused_times": times[True],
+                           "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
+                    rows.append(row)
+                    _log(f"  drivers: records {bv.name} {variant:4} on {_short(name)}: separate "
+                         f"{row['separate_s']:.4f} s, fused {row['fused_s']:.4f} s")
         finally:
             for r in pair.values():
                 r.release()
@@ -252,7 +315,8 @@ def _packet_shape_rows(found, lanes_for: dict, vols, settings: RenderSettings, r
         shapes = [r for r in PACKET_ROWS if lanes > 1 and lanes % r == 0]
         if len(shapes) < 2:
             continue
-        renderers = {r: Renderer(dev, lanes=lanes, compact_storage=True, packet_rows=r) for r in shapes}
+        renderers = {r: Renderer(dev, lanes=lanes, compact_storage=True, packet_rows=r, fused_records=False)
+                     for r in shapes}
         try:
             for bv in vols:
                 tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
@@ -322,20 +386,40 @@ def choose_storage(storage_rows: list[dict]) -> dict:
         platform -> ``{"storage": {type: choice}, "storage_s": {type: {"compact": s, "float": s}}}``;
         volumes without a gradient volume (float32 data, six reads) decide nothing.
     """
+    rows = [r for r in storage_rows
+            if r.get("gradient_type") and r["compact_type"] != "float" and r["compact_s"] and r["float_s"]]
+    return _choose_between(rows, "compact", "float", STORAGE_MARGIN, "storage")
+
+
+def choose_records(records_rows: list[dict]) -> dict:
+    """Per driver, per gradient type: ``"fused"`` where fused records beat separate ones by :data:`RECORDS_MARGIN`
+    in geometric mean on every volume measured, else ``"separate"``.
+
+    Returns
+    -------
+    dict
+        platform -> ``{"records": {type: choice}, "records_s": {type: {"separate": s, "fused": s, "volumes": [...]}}}``.
+    """
+    rows = [r for r in records_rows if r.get("separate_s") and r.get("fused_s")]
+    return _choose_between(rows, "separate", "fused", RECORDS_MARGIN, "records")
+
+
+def _choose_between(rows: list[dict], standing: str, rival: str, margin: float, field: str) -> dict:
+    """Per (platform, gradient type): ``rival`` where its ``<rival>_s`` beat ``<standing>_s`` by ``margin`` in
+    geometric mean on every volume, else ``standing``; ``field`` names the choice and ``field + "_s"`` its times."""
     groups: dict[tuple, dict[str, list[tuple[float, float]]]] = {}
-    for r in storage_rows:
-        if r.get("gradient_type") and r["compact_type"] != "float" and r["compact_s"] and r["float_s"]:
-            groups.setdefault((r["platform"], r["gradient_type"]), {}).setdefault(r["volume"], []).append(
-                (r["compact_s"], r["float_s"]))
+    for r in rows:
+        groups.setdefault((r["platform"], r["gradient_type"]), {}).setdefault(r["volume"], []).append(
+            (r[f"{standing}_s"], r[f"{rival}_s"]))
     out: dict[str, dict] = {}
     for (platform, kind), by_volume in sorted(groups.items()):
-        wins = all(_geomean([c for c, _ in pairs]) > STORAGE_MARGIN * _geomean([f for _, f in pairs])
+        wins = all(_geomean([a for a, _ in pairs]) > margin * _geomean([b for _, b in pairs])
                    for pairs in by_volume.values())
         pairs = [p for ps in by_volume.values() for p in ps]
-        entry = out.setdefault(platform, {"storage": {}, "storage_s": {}})
-        entry["storage"][kind] = "float" if wins else "compact"
-        entry["storage_s"][kind] = {"compact": _geomean([c for c, _ in pairs]), "float": _geomean([f for _, f in pairs]),
-                                    "volumes": sorted(by_volume)}
+        entry = out.setdefault(platform, {field: {}, f"{field}_s": {}})
+        entry[field][kind] = rival if wins else standing
+        entry[f"{field}_s"][kind] = {standing: _geomean([a for a, _ in pairs]), rival: _geomean([b for _, b in pairs]),
+                                     "volumes": sorted(by_volume)}
     return out
 
 
@@ -406,6 +490,14 @@ def choose(results: dict) -> dict:
                 reasons.append(f"{platform}, volumes with {kind} gradients ({', '.join(t['volumes'])}): {pick} storage "
                                f"(FAST/AUTO compact {t['compact']:.3f} s, float32 {t['float']:.3f} s; float32 needs "
                                f"x{STORAGE_MARGIN:.2f})")
+    for platform, entry in choose_records(results.get("records_rows") or []).items():
+        if platform in drivers:
+            drivers[platform].update(entry)
+            for kind, pick in entry["records"].items():
+                t = entry["records_s"][kind]
+                reasons.append(f"{platform}, {kind} gradient volumes ({', '.join(t['volumes'])}): {pick} records "
+                               f"(FAST/AUTO separate {t['separate']:.3f} s, fused {t['fused']:.3f} s; fused needs "
+                               f"x{RECORDS_MARGIN:.2f})")
     for platform, entry in choose_packet(results.get("packet_rows") or []).items():
         if platform in drivers and entry["packet_lanes"] == drivers[platform]["lanes"]:
             drivers[platform].update(entry)
@@ -415,7 +507,8 @@ def choose(results: dict) -> dict:
                                f"{lanes // int(n)}x{n} {t:.3f} s" for n, t in geo.items())
                            + f"; another shape than one row needs x{PACKET_MARGIN:.2f})")
     return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
-            "storage_margin": STORAGE_MARGIN, "packet_margin": PACKET_MARGIN, "reasons": reasons}
+            "storage_margin": STORAGE_MARGIN, "records_margin": RECORDS_MARGIN, "packet_margin": PACKET_MARGIN,
+            "reasons": reasons}
 
 
 def choice_file(results: dict, host: dict) -> dict:
@@ -426,7 +519,7 @@ def choice_file(results: dict, host: dict) -> dict:
                                                     f"{s['step']}, {', '.join(results['variants'])}, median of "
                                                     f"{s['repeats']}"),
             **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "storage_margin",
-                                                 "packet_margin", "reasons") if k in results["choice"]}}
+                                                 "records_margin", "packet_margin", "reasons") if k in results["choice"]}}
 
 
 def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
@@ -436,6 +529,10 @@ def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
     path = Path(path or MEASURED_PATH)
     path.write_text(json.dumps(choice_file(results, host), indent=1) + "\n")
     return path
+
+
+def _compact_text(row: dict) -> str:
+    return f"{row['compact_type']} + {row['gradient_type']}" + (" (fused)" if row.get("compact_fused") else "")
 
 
 def _packet_text(row: dict) -> str:
@@ -483,11 +580,20 @@ def drivers_md(results: dict) -> str:
                   "| volume | variant | driver | compact | compact s | float32 s | float32 / compact | max abs diff |",
                   "|---|---|---|---|---:|---:|---:|---:|"]
         parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes"
-                  f"{_packet_text(r)} | {r['compact_type']} + "
-                  f"{r['gradient_type']} | {r['compact_s']:.4f} | {r['float_s']:.4f} | "
+                  f"{_packet_text(r)} | {_compact_text(r)} | {r['compact_s']:.4f} | {r['float_s']:.4f} | "
                   f"{'x%.2f' % (r['compact_s'] / r['float_s']) if r['float_s'] else '-'} "
                   f"| {r['max_abs_diff']:.1e} |" for r in storage]
         parts += ["", "float32 / compact above 1: float32 was faster.", ""]
+    records = results.get("records_rows") or []
+    if records:
+        parts += [("Gradient records, per driver at its chosen lanes and packet shape (separate and fused alternating "
+                   "render by render; fused: each record also holds its voxel's value, which the samples read):"), "",
+                  "| volume | variant | driver | values + records | separate s | fused s | separate / fused | max abs diff |",
+                  "|---|---|---|---|---:|---:|---:|---:|"]
+        parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes{_packet_text(r)} | "
+                  f"{r['values']} + {r['gradient_type']} | {r['separate_s']:.4f} | {r['fused_s']:.4f} | "
+                  f"x{r['separate_s'] / r['fused_s']:.2f} | {r['max_abs_diff']:.1e} |" for r in records]
+        parts += ["", "separate / fused above 1: fused records were faster.", ""]
     packets = results.get("packet_rows") or []
     if packets:
         shapes = sorted({r["packet_rows"] for r in packets})

@@ -139,6 +139,8 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     reads where there is none), at ``lanes`` rays per work-item.  Rung 3 lights and composites every sample,
     which is BVR's work: its image is BVR's.  The rungs use the variants' packet shape; rung 0 is also
     timed at the other shapes of :data:`READ_SHAPES`, and the limit is the fastest of these bare reads.
+    With fused gradient records the variants' bare read loads the records; the values alone are
+    read at every shape too, so the limit stays the fastest read of the volume's values.
     ``variants`` are rendered by ``renderer`` in the same rounds, after the rungs, so their times and the
     limit's share the machine's state: on a shared machine whose speed drifts, times taken minutes
     apart do not divide.
@@ -149,7 +151,9 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         ``stages`` (one row per rung: ``stage``, ``adds``, ``kernel_s`` median, ``kernel_all_s``,
         ``ns_per_sample``), ``costs_ns`` (per sample: ``read``, ``classify``, ``gradient``, ``lighting``:
         the differences of consecutive rungs; ``fastest_read``: the limit's), ``reads`` (rung 0 per
-        ``packet_rows``), ``limit_s`` and ``limit_packet_rows`` (the fastest of them), ``packet_rows``
+        ``packet_rows``, and what it ``reads``: ``"values"``; with fused records rung 0 itself reads
+        ``"records"``, as the variants do, and the values alone at every shape), ``limit_s``, ``limit_packet_rows``
+        and ``limit_reads`` (the fastest of them), ``packet_rows``
         (the variants' shape), ``samples``, ``lanes``, ``gradient`` (its storage, or why
         none), ``build_options`` of the last rung, ``image`` (rung 3's, for the tests), ``renders`` (per
         variant: ``parallel_s`` median kernel seconds, ``kernel_all_s``, ``samples_taken``,
@@ -170,9 +174,11 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     shape = _packet_rows(renderer, lanes)
     defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=shape)
 
-    def build(stage: int, rows: int):
-        built = renderer.programs.get(ctx, "sample_only.cl", {**defines, "STAGE": stage, "PACKET_ROWS": rows},
-                                      kernel_name="sample_only")
+    def build(stage: int, rows: int, records: bool = True):
+        options = {**defines, "STAGE": stage, "PACKET_ROWS": rows}
+        if not records:
+            options["GRADIENT_FUSED"] = 0
+        built = renderer.programs.get(ctx, "sample_only.cl", options, kernel_name="sample_only")
         built.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters,
                               inputs.grad if inputs.grad is not None else inputs.index)
         return built
@@ -182,9 +188,14 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     # rung 0 at the other packet shapes too: a shape that speeds the variants' shading can slow the bare
     # read (measured: 8x1 reads 20% faster than 4x2 on PoCL), and the limit is the fastest read
     others = [n for n in READ_SHAPES if n != shape and lanes > 1 and lanes % n == 0]
-    reads = {n: (build(0, n), packet_global_size(rw, rh, int(lanes), n, local)) for n in others}
+    # fused records make the variants' bare read load 8-byte records: the limit still reads the values alone
+    fused = bool(defines.get("GRADIENT_FUSED"))
+    own = "records" if fused else "values"
+    keys = [(n, "values") for n in ([shape, *others] if fused else others)]
+    reads = {(n, src): (build(0, n, records=False), packet_global_size(rw, rh, int(lanes), n, local))
+             for n, src in keys}
     times: list[list[float]] = [[] for _ in STAGES]
-    read_times: dict[int, list[float]] = {n: [] for n in others}
+    read_times: dict[tuple[int, str], list[float]] = {key: [] for key in keys}
     renders: dict[str, dict] = {}
     for r in range(rounds + 1):  # round 0 warms caches and page mappings: not timed
         for stage, built in enumerate(kernels):
@@ -216,16 +227,17 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     ns = [m / samples * 1e9 if samples else None for m in medians]
     rows = [{"stage": i, "adds": STAGES[i], "kernel_s": medians[i], "kernel_all_s": times[i], "ns_per_sample": ns[i]}
             for i in range(len(STAGES))]
-    read_s = {shape: medians[0], **{n: statistics.median(t) for n, t in read_times.items()}}
+    read_s = {(shape, own): medians[0], **{key: statistics.median(t) for key, t in read_times.items()}}
     fastest = min(read_s, key=lambda n: read_s[n])
     costs = None
     if samples:  # a rung can measure below the one before it (noise): its step then costs nothing
         costs = {"read": ns[0], "classify": max(ns[1] - ns[0], 0.0), "gradient": max(ns[2] - ns[1], 0.0),
                  "lighting": max(ns[3] - ns[2], 0.0), "fastest_read": read_s[fastest] / samples * 1e9}
     return {"stages": rows, "costs_ns": costs, "samples": samples, "lanes": int(lanes), "rounds": rounds,
-            "packet_rows": shape, "reads": [{"packet_rows": n, "kernel_s": t, "kernel_all_s": read_times.get(n, times[0]),
-                                             "variants_shape": n == shape} for n, t in sorted(read_s.items())],
-            "limit_s": read_s[fastest], "limit_packet_rows": fastest,
+            "packet_rows": shape,
+            "reads": [{"packet_rows": n, "reads": src, "kernel_s": t, "kernel_all_s": read_times.get((n, src), times[0]),
+                       "variants_shape": (n, src) == (shape, own)} for (n, src), t in sorted(read_s.items())],
+            "limit_s": read_s[fastest], "limit_packet_rows": fastest[0], "limit_reads": fastest[1],
             "gradient": {"type": inputs.gradient.cl_type if inputs.gradient is not None else None,
                          "reason": inputs.storage.get("gradient", {}).get("reason", "six reads: no gradient volume")},
             "build_options": list(kernels[-1].options), "image": image, "renders": renders}
@@ -251,7 +263,9 @@ def fractions(runs: list[dict], limit_per_s: float, costs_ns: dict | None = None
         if not t:
             continue
         per_taken = row["samples_taken"] / t
-        extra = 1 if "-DGRADIENT_VOLUME=1" in row.get("build_options", []) else 6  # reads per shading
+        options = row.get("build_options", [])
+        # reads per shading: fused records reuse the sample's, a gradient volume is one more, else six
+        extra = 0 if "-DGRADIENT_FUSED=1" in options else 1 if "-DGRADIENT_VOLUME=1" in options else 6
         reads = row["samples_taken"] + extra * row["samples_shaded"]
         out.append({"volume": row["volume"], "variant": row["variant"], "parallel_s": t,
                     "samples_taken": row["samples_taken"], "samples_shaded": row["samples_shaded"],

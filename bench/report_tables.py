@@ -176,18 +176,24 @@ def limit_md(li: dict, single: dict | None) -> str:
         if shaped:
             def read_cell(ladder: dict, r: dict) -> str:
                 mark = " (variants')" if r["variants_shape"] else ""
+                what = " records" if r.get("reads") == "records" else ""
                 ns = r["kernel_s"] / ladder["samples"] * 1e9
-                return f"{ladder['lanes'] // r['packet_rows']}x{r['packet_rows']}{mark} {ns:.2f}"
+                return f"{ladder['lanes'] // r['packet_rows']}x{r['packet_rows']}{what}{mark} {ns:.2f}"
 
             parts += [("The limit is the fastest bare read (rung 0) of any packet shape, timed in the same rounds: "
-                       "the shape that speeds the variants' shading can read slower on its own. ns per sample:"), "",
+                       "the shape that speeds the variants' shading can read slower on its own. With fused gradient "
+                       "records (\"records\": the variants' read of 8-byte records) the values alone are read at "
+                       "every shape too, and the limit is the fastest of all. ns per sample:"), "",
                       _table(["volume", "rung 0 per packet shape", "limit"],
                              [[v["volume"], ", ".join(read_cell(v["ladder"], r) for r in v["ladder"]["reads"]),
                                f"{v['ladder']['lanes'] // v['ladder']['limit_packet_rows']}x"
-                               + str(v["ladder"]["limit_packet_rows"])] for v in shaped]), ""]
+                               + str(v["ladder"]["limit_packet_rows"])
+                               + (" records" if v["ladder"].get("limit_reads") == "records" else "")]
+                              for v in shaped]), ""]
     parts += ["### Each variant against the limit", "",
               ("Per sample taken (the issue's measure) and per trilinear read (`taken + k x shaded`: a shaded "
-               "sample also reads the gradient volume once, k = 1, or six neighbours where there is none). The "
+               "sample also reads the gradient volume once, k = 1, or six neighbours where there is none; with fused records it "
+               "reuses the sample's, k = 0). The "
                "variants rendered in the ladder's rounds, after its rungs, and the limit here is the fastest bare "
                "read of those rounds, so a fraction divides two times of the same minutes (this machine's speed "
                "drifts between parts)."), ""]

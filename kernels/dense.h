@@ -8,12 +8,20 @@
 #ifndef DENSE_H
 #define DENSE_H
 
+#if GRADIENT_FUSED && !(GRADIENT_VOLUME && GRAD_INT && defined(__ENDIAN_LITTLE__))
+#error "GRADIENT_FUSED needs a short4 gradient volume on a little-endian device"
+#endif
+
 /* Where the voxels are.  index is unused here (the host passes one int); grad is the gradient
- * volume when GRADIENT_VOLUME (one unused element otherwise). */
+ * volume when GRADIENT_VOLUME (one unused element otherwise).  With fused records the Grid also
+ * keeps the last sample's eight corner records, for the shading of the same point. */
 typedef struct {
     __global const VOXEL_T *vol;
     __global const int *index;
     __global const GRAD_T *grad;
+#if GRADIENT_FUSED
+    vi lo[8], hi[8];   /* per corner (sample_packet's order): (gx | gy << 16, gz | value << 16) */
+#endif
 } Grid;
 
 VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index, __global const GRAD_T *grad)
@@ -51,23 +59,68 @@ VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c0
     return c0 + (c1 - c0) * q->wz;
 }
 
+#if GRADIENT_FUSED
+/* The eight corner records of every lane's cell, into the Grid: one 8-byte load per corner and
+ * lane, the same load the gradient read makes, so the sample and the shading of the same point
+ * share them.  Only the loads go lane by lane. */
+VR_INLINE void load_records(Grid *G, const Cell *q)
+{
+    __global const uint2 *g2 = (__global const uint2 *)G->grad;
+    vi b = q->b;
+    vi corner[8] = {b, b + q->sx, b + q->sy, b + q->sy + q->sx,
+                    b + q->sz, b + q->sz + q->sx, b + q->sz + q->sy, b + q->sz + q->sy + q->sx};
+    for (int c = 0; c < 8; ++c) {
+        uvi i, lo, hi;
+        i.v = corner[c];
+        for (int l = 0; l < LANES; ++l) {
+            uint2 g = g2[i.a[l]];
+            lo.a[l] = (int)g.x; hi.a[l] = (int)g.y;
+        }
+        G->lo[c] = lo.v; G->hi[c] = hi.v;
+    }
+}
+
+/* A record's raw value: the top 16 bits of its second word, with VOXEL_T's sign. */
+#if VOXEL_SIGNED
+#define RECORD_VALUE(h) TO_VF((h) >> 16)
+#else
+#define RECORD_VALUE(h) TO_VF(((h) >> 16) & (vi)(0xffff))
+#endif
+#endif
+
 /* Clamp-to-edge trilinear read of a packet of points (see sample_at). */
 VR_INLINE vf sample_packet(Grid *G, const Params *P, vf x, vf y, vf z)
 {
-    __global const VOXEL_T *vol = G->vol;
     Cell q = cell_packet(P, x, y, z);
+#if GRADIENT_FUSED
+    load_records(G, &q);
+    return FINISH_UNIT(trilerp(RECORD_VALUE(G->hi[0]), RECORD_VALUE(G->hi[1]), RECORD_VALUE(G->hi[2]),
+                               RECORD_VALUE(G->hi[3]), RECORD_VALUE(G->hi[4]), RECORD_VALUE(G->hi[5]),
+                               RECORD_VALUE(G->hi[6]), RECORD_VALUE(G->hi[7]), &q), P);
+#else
+    __global const VOXEL_T *vol = G->vol;
     vi b = q.b;
     vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + q.sx);
     vf c010 = gather(vol, P, b + q.sy), c110 = gather(vol, P, b + q.sy + q.sx);
     vf c001 = gather(vol, P, b + q.sz), c101 = gather(vol, P, b + q.sz + q.sx);
     vf c011 = gather(vol, P, b + q.sz + q.sy), c111 = gather(vol, P, b + q.sz + q.sy + q.sx);
     return FINISH_UNIT(trilerp(c000, c100, c010, c110, c001, c101, c011, c111, &q), P);
+#endif
 }
 
 #if GRADIENT_VOLUME
 /* One corner of the gradient volume per lane, as three vectors of floats.  Only the loads go lane
  * by lane; unpacking and conversion run on whole vectors (per lane they cost more than the loads). */
 typedef struct { vf x, y, z; } Vec3;
+
+#if GRAD_INT
+/* A short4 record's differences, from its two words (x | y << 16, z | w << 16), on whole vectors. */
+VR_INLINE Vec3 unpack_short4(vi lo, vi hi)
+{
+    Vec3 r = {TO_VF((lo << 16) >> 16), TO_VF(lo >> 16), TO_VF((hi << 16) >> 16)};
+    return r;
+}
+#endif
 
 VR_INLINE Vec3 gather_gradient(__global const GRAD_T *grad, vi index)
 {
@@ -86,7 +139,7 @@ VR_INLINE Vec3 gather_gradient(__global const GRAD_T *grad, vi index)
         uint2 g = g2[i.a[l]];
         lo.a[l] = (int)g.x; hi.a[l] = (int)g.y;
     }
-    Vec3 r = {TO_VF((lo.v << 16) >> 16), TO_VF(lo.v >> 16), TO_VF((hi.v << 16) >> 16)};
+    Vec3 r = unpack_short4(lo.v, hi.v);
 #elif GRAD_INT
     uvi gx, gy, gz;
     for (int l = 0; l < LANES; ++l) {
@@ -121,13 +174,23 @@ VR_INLINE vf border_share(vf a, int n)
 VR_INLINE void gradient_packet(Grid *G, const Params *P, vf x, vf y, vf z, vf *gx, vf *gy, vf *gz)
 {
 #if GRADIENT_VOLUME
-    __global const GRAD_T *g = G->grad;
     Cell q = cell_packet(P, x, y, z);
+#if GRADIENT_FUSED
+    /* The records of the sample at this point are still in the Grid: every variant shades a lane
+     * at the point its last sample_packet read (DELAY's held lanes do not move until shaded; the
+     * lanes that moved on are masked out of the shading), so nothing is loaded again. */
+    Vec3 c000 = unpack_short4(G->lo[0], G->hi[0]), c100 = unpack_short4(G->lo[1], G->hi[1]);
+    Vec3 c010 = unpack_short4(G->lo[2], G->hi[2]), c110 = unpack_short4(G->lo[3], G->hi[3]);
+    Vec3 c001 = unpack_short4(G->lo[4], G->hi[4]), c101 = unpack_short4(G->lo[5], G->hi[5]);
+    Vec3 c011 = unpack_short4(G->lo[6], G->hi[6]), c111 = unpack_short4(G->lo[7], G->hi[7]);
+#else
+    __global const GRAD_T *g = G->grad;
     vi b = q.b;
     Vec3 c000 = gather_gradient(g, b), c100 = gather_gradient(g, b + q.sx);
     Vec3 c010 = gather_gradient(g, b + q.sy), c110 = gather_gradient(g, b + q.sy + q.sx);
     Vec3 c001 = gather_gradient(g, b + q.sz), c101 = gather_gradient(g, b + q.sz + q.sx);
     Vec3 c011 = gather_gradient(g, b + q.sz + q.sy), c111 = gather_gradient(g, b + q.sz + q.sy + q.sx);
+#endif
     *gx = trilerp(c000.x, c100.x, c010.x, c110.x, c001.x, c101.x, c011.x, c111.x, &q)
           * (border_share(x, P->dims.x) * P->grad.x);
     *gy = trilerp(c000.y, c100.y, c010.y, c110.y, c001.y, c101.y, c011.y, c111.y, &q)

@@ -7,6 +7,8 @@
  *                    units by the shading with the value scale;
  *   -DGRAD_T=float4: differences of the 0..1 values (float storage, or a window that clamps
  *                    each voxel, which only the unit values see).
+ * With -DGRADIENT_FUSED=1 (short4 of a short or ushort volume) w holds the voxel's own 16 bits, so
+ * the renderers read a sample's values from these records and reuse them for its shading.
  * NaN voxels give NaN differences, so the shading's "a NaN neighbour: no normal" still holds.
  */
 #include "volray.h"
@@ -45,7 +47,11 @@ __kernel void gradient(__global const VOXEL_T *vol, const Params P_in, __global 
     g.x = DIFF(vol[xp], vol[xm]);
     g.y = DIFF(vol[yp], vol[ym]);
     g.z = DIFF(vol[zp], vol[zm]);
+#if GRADIENT_FUSED
+    g.w = as_short(vol[at]);   /* the raw bits; dense.h unpacks them with VOXEL_T's sign */
+#else
     g.w = 0;
+#endif
     grad[at] = g;
 #endif
 }

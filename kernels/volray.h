@@ -17,6 +17,9 @@
  *   -DGRAD_T=uint|short4|float4         element type of that volume: raw integer differences (packed in
  *                                       three 10-bit fields: -DGRAD_PACKED=1; short4: -DGRAD_INT=1), or
  *                                       differences of 0..1 values (float4)
+ *   -DGRADIENT_FUSED=0|1                1 (short4 only): each record's w holds the voxel's raw value, so a
+ *                                       sample reads the records and its shading reuses them (dense.h)
+ *   -DVOXEL_SIGNED=0|1                  1: VOXEL_T is signed (how a fused record's value is unpacked)
  *   -DSHININESS_INT=0|n                 n > 0: the specular power is that integer, taken by squaring (no pow)
  */
 /* No fused multiply-adds: a packet and a single ray then round identically,
@@ -56,6 +59,12 @@
 #endif
 #ifndef GRAD_INT
 #define GRAD_INT 0
+#endif
+#ifndef GRADIENT_FUSED
+#define GRADIENT_FUSED 0
+#endif
+#ifndef VOXEL_SIGNED
+#define VOXEL_SIGNED 0
 #endif
 #ifndef SHININESS_INT
 #define SHININESS_INT 0

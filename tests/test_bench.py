@@ -140,9 +140,16 @@ def test_limit_fractions_use_samples_taken(quick_run: Path):
         assert vol["best"]["samples_per_s"] > 0 and vol["best"]["samples"] > 0
         ladder = vol["ladder"]
         # the limit is the fastest bare read of any packet shape, the variants' own (rung 0) among them
-        reads = {r["packet_rows"]: r["kernel_s"] for r in ladder["reads"]}
-        assert reads[ladder["packet_rows"]] == ladder["stages"][0]["kernel_s"]
-        assert ladder["limit_s"] == min(reads.values()) and reads[ladder["limit_packet_rows"]] == ladder["limit_s"]
+        reads = {(r["packet_rows"], r["reads"]): r["kernel_s"] for r in ladder["reads"]}
+        own = [r for r in ladder["reads"] if r["variants_shape"]]
+        assert len(own) == 1 and own[0]["packet_rows"] == ladder["packet_rows"]
+        assert own[0]["kernel_s"] == ladder["stages"][0]["kernel_s"]
+        assert ladder["limit_s"] == min(reads.values())
+        assert reads[(ladder["limit_packet_rows"], ladder["limit_reads"])] == ladder["limit_s"]
+        # with fused records the values alone are read too, at every shape
+        fused = "-DGRADIENT_FUSED=1" in ladder["build_options"]
+        assert own[0]["reads"] == ("records" if fused else "values")
+        assert {n for n, src in reads if src == "values"} == {n for n, _ in reads}
         assert vol["limit_per_s"] == pytest.approx(ladder["samples"] / ladder["limit_s"])
         assert {f["variant"] for f in vol["fractions"]} == set(ladder["renders"])
         for f in vol["fractions"]:
@@ -205,6 +212,7 @@ def _ladder_volumes():
     field = 0.5 + 0.25 * np.sin(7 * x + 1) * np.cos(5 * y) + 0.25 * np.sin(4 * z + 3 * x)
     return {"uint8, packed gradients": Volume((255 * field).astype(np.uint8), name="ladder-u8"),
             "int16, short4 gradients": Volume((-1000 + 4000 * field).astype(np.int16), name="ladder-i16"),
+            "int16, fused short4 records": Volume((-1000 + 4000 * field).astype(np.int16), name="ladder-i16"),
             "float32 shell, float4 gradients": shell(24)}
 
 
@@ -220,7 +228,8 @@ def test_stage_ladder_top_rung_is_bvr(case: str):
     from tests.volumes import TF
 
     volume = _ladder_volumes()[case]
-    renderer = Renderer(choose_device().device, compact_storage=True)
+    fused = "fused" in case
+    renderer = Renderer(choose_device().device, compact_storage=True, fused_records=fused)
     camera, settings = Camera.orbit_volume(volume, 35.0, 25.0), RenderSettings(width=48, height=40, step=0.5)
     bvr = renderer.render(volume, TF, camera, settings, "BVR")
     ladder = stage_ladder(renderer, volume, TF, camera, settings, renderer.lanes, rounds=1)
@@ -234,6 +243,10 @@ def test_stage_ladder_top_rung_is_bvr(case: str):
     shapes = {r["packet_rows"] for r in ladder["reads"]}
     assert ladder["packet_rows"] == renderer.packet_rows in shapes
     assert shapes == {n for n in (1, 2, 4) if renderer.lanes > 1 and renderer.lanes % n == 0} | {ladder["packet_rows"]}
+    # fused records: the variants' bare read loads the records, and the values alone are read at every shape
+    assert ("-DGRADIENT_FUSED=1" in ladder["build_options"]) == fused == bvr.storage["gradient"]["fused"]
+    sources = {(r["packet_rows"], r["reads"]) for r in ladder["reads"]}
+    assert sources == {(n, "values") for n in shapes} | ({(ladder["packet_rows"], "records")} if fused else set())
 
 
 def test_cap_follows_the_share_shaded():

@@ -5,7 +5,8 @@
 * its fallback when it does not fit, and its reuse;
 * macrocells over the bricks: the same image with fewer jumps;
 * the specular power by squaring against ``pow``, and both against the float64 reference;
-* DELAY (iteration delaying) against RBDV at every threshold.
+* DELAY (iteration delaying) against RBDV at every threshold;
+* fused gradient records (values in the short4 records) against separate ones, and their measured choice.
 """
 
 from __future__ import annotations
@@ -272,6 +273,86 @@ def test_the_storage_choice_needs_its_margin_on_every_volume_of_a_type():
     split = choose_storage([row("a", "short4", 0.30, 0.20), row("b", "short4", 0.20, 0.21)])
     assert split["P"]["storage"]["short4"] == "compact"  # slower on one volume of the type: not chosen
     assert choose_storage([row("a", None, 0.3, 0.1)]) == {}  # six reads: no gradient type to decide for
+
+
+# ---------------------------------------------------------------- fused gradient records
+FUSABLE = {
+    "int16 CT (signed, negative values)": noise(np.int16, -1000, 3000),
+    # unsigned values above 32767 (span 30000: still short4): the record's top bits are not a sign
+    "uint16 above 32767": noise(np.uint16, 30000, 60000),
+}
+
+
+@pytest.mark.parametrize("lanes", [1, 8])
+@pytest.mark.parametrize("case", sorted(FUSABLE))
+def test_fused_records_render_the_separate_records_image(device, case, lanes):
+    """Every variant samples the records' values and shades from the same records: the image and the
+    counters stay those of separate records, DELAY's held lanes (shaded after others moved) included."""
+    from addon.core.settings import CHOICES
+
+    volume = FUSABLE[case]
+    pair = {f: Renderer(device, lanes=lanes, compact_storage=True, fused_records=f, delay_lanes=min(lanes, 6))
+            for f in (False, True)}
+    for cam in ("oblique", "along x"):
+        camera = CAMERAS[cam](volume)
+        for variant in CHOICES:
+            fused, separate = (pair[f].render(volume, TF, camera, S, variant) for f in (True, False))
+            assert fused.storage["gradient"]["fused"] and "-DGRADIENT_FUSED=1" in fused.build_options
+            assert not separate.storage["gradient"]["fused"] and "-DGRADIENT_FUSED=0" in separate.build_options
+            assert separate.image[..., 3].max() > 0.05, "the view must see something"
+            assert np.array_equal(fused.image, separate.image), (variant, cam,
+                                                                 np.abs(fused.image - separate.image).max())
+            assert fused.counters == separate.counters, variant
+
+
+def _measured_records(device, rule: dict) -> dict:
+    """A measurement file whose entry for ``device``'s driver holds the records ``rule``."""
+    times = {kind: {"separate": 0.25, "fused": 0.20, "volumes": ["abdomen_ct"]} for kind in rule}
+    return {"source": "bench/drivers.py", "machine": "test CPU", "date": "2026-01-01", "order": [],
+            "drivers": {device.platform.name.strip(): {"lanes": 8, "geomean_s": {"8": 0.2}, "records": rule,
+                                                       "records_s": times}}}
+
+
+def test_records_fuse_where_measured_faster_and_only_short4_of_16_bit_values(device, monkeypatch):
+    from addon.core.opencl import devices
+
+    ct, byte = noise(np.int16, -1000, 3000), noise(np.uint8, 0, 255)
+    camera = CAMERAS["oblique"](ct)
+    monkeypatch.setattr(devices, "_measured", _measured_records(device, {"short4": "fused"}))
+    follows = Renderer(device, compact_storage=True)
+    fused = follows.render(ct, TF, camera, S, "FAST").storage["gradient"]
+    assert fused["fused"] and fused["records"].startswith("fused: measured") and "0.200 s" in fused["records"]
+    packed = follows.render(byte, TF, camera, S, "FAST").storage["gradient"]
+    assert packed["type"] == "uint" and not packed["fused"] and "only short4" in packed["records"]
+    asked = Renderer(device, compact_storage=True, fused_records=False).render(ct, TF, camera, S, "FAST")
+    assert not asked.storage["gradient"]["fused"] and "asked for" in asked.storage["gradient"]["records"]
+    floats = Renderer(device, compact_storage=False, fused_records=True).render(ct, TF, camera, S, "FAST")
+    assert floats.storage["gradient"]["type"] == "float4" and not floats.storage["gradient"]["fused"]
+    monkeypatch.setattr(devices, "_measured", _measured_records(device, {"short4": "separate"}))
+    kept = Renderer(device, compact_storage=True).render(ct, TF, camera, S, "FAST").storage["gradient"]
+    assert not kept["fused"] and kept["records"].startswith("separate: measured")
+    gpu = type("Gpu", (), {"platform": device.platform, "type": int(devices.import_pyopencl().device_type.GPU)})()
+    assert devices.preferred_records(gpu, "short4")[0] is False
+    monkeypatch.setattr(devices, "_measured", {})
+    plain = Renderer(device, compact_storage=True).render(ct, TF, camera, S, "FAST").storage["gradient"]
+    assert not plain["fused"] and "not measured" in plain["records"]
+
+
+def test_the_records_choice_needs_its_margin_on_every_volume():
+    from bench.drivers import RECORDS_MARGIN, choose_records
+
+    def row(volume, separate_s, fused_s, platform="P"):
+        return {"volume": volume, "variant": "FAST", "platform": platform, "lanes": 8, "values": "short",
+                "gradient_type": "short4", "separate_s": separate_s, "fused_s": fused_s}
+
+    clear = choose_records([row("a", 0.30, 0.25), row("b", 0.20, 0.18), row("a", 0.1, 0.1, platform="Q")])
+    assert clear["P"]["records"] == {"short4": "fused"} and clear["Q"]["records"] == {"short4": "separate"}
+    assert clear["P"]["records_s"]["short4"]["volumes"] == ["a", "b"]
+    within = choose_records([row("a", 0.30 * (RECORDS_MARGIN - 0.01), 0.30)])
+    assert within["P"]["records"]["short4"] == "separate"  # inside the noise: separate records stay
+    split = choose_records([row("a", 0.30, 0.20), row("b", 0.20, 0.21)])
+    assert split["P"]["records"]["short4"] == "separate"  # slower on one volume: not chosen
+    assert choose_records([]) == {}
 
 
 # ---------------------------------------------------------------- lanes left waiting

@@ -403,6 +403,42 @@ def preferred_storage(device, gradient_type: str | None, measured: dict | None =
                                   f"{_where(measured)}")
 
 
+def preferred_records(device, gradient_type: str, measured: dict | None = None) -> tuple[bool, str]:
+    """Whether a dense volume's ``gradient_type`` records on ``device`` also hold its values (fused): what
+    ``bench/drivers.py`` measured.
+
+    Fused records (``gradients.py``) make every sample an 8-byte load per corner instead of a 2-byte
+    one, and save the shaded samples their second load; separate records are the default, fused
+    ones are chosen only where the driver's measurement found them faster (``records`` of its
+    entry in ``cpu_drivers.json``: gradient type -> ``"fused"`` or ``"separate"``).
+
+    Returns
+    -------
+    (bool, str)
+        Fused or not, and why.
+    """
+    cl = import_pyopencl()
+    if not int(device.type) & int(cl.device_type.CPU):
+        return False, "separate: not a CPU (bench/drivers.py measures CPU drivers only)"
+    measured = measured_cpu_drivers() if measured is None else measured
+    name = device.platform.name.strip()
+    entry = (measured.get("drivers") or {}).get(name) or {}
+    rule = entry.get("records") or {}
+    if gradient_type not in rule:
+        return False, f"separate: {name}'s fused {gradient_type} records not measured by bench/drivers.py"
+    times = (entry.get("records_s") or {}).get(gradient_type) or {}
+    numbers = ""
+    try:
+        if isinstance(times, dict) and {"separate", "fused"} <= set(times):
+            numbers = (f" (geometric mean of FAST/AUTO: separate {float(times['separate']):.3f} s, fused "
+                       f"{float(times['fused']):.3f} s)")
+    except (TypeError, ValueError) as exc:  # the choice still stands; only its numbers are unreadable
+        log.warning("measured CPU drivers: record times for %s unreadable (%s)", name, exc)
+    fused = rule[gradient_type] == "fused"
+    return fused, (f"{'fused' if fused else 'separate'}: measured on {name} for {gradient_type} records{numbers}; "
+                   f"{_where(measured)}")
+
+
 def lanes_reason(device, lanes: int) -> str:
     """Why a renderer on ``device`` runs ``lanes`` rays per work-item, for the results."""
     choice = preferred_lanes(device)

@@ -9,6 +9,13 @@ The volume is compact where that is exact: ``short4`` (8 bytes a voxel) holds th
 of any integer volume whose value span fits 15 bits (every 8-bit and 12-bit CT), ``float4`` (16
 bytes) the differences of 0..1 values otherwise.  When it would not fit the device (or the share of
 its memory it may take), the kernels fall back to six reads and the render says so.
+
+A ``short4`` record has a spare ``w``.  *Fused* records keep the voxel's raw 16-bit value there,
+so a sample reads its eight corners' records instead of eight values and its shading reuses them
+(``-DGRADIENT_FUSED=1``; the image is the same).  That trades a 2-byte load for an 8-byte one on
+every sample, transparent ones included, for no second load on shaded ones: which wins depends on
+the driver, so the renderer follows what ``bench/drivers.py`` measured
+(:func:`~.devices.preferred_records`).
 """
 
 from __future__ import annotations
@@ -41,19 +48,28 @@ class GradientPlan:
         Device bytes it takes (0 when there is none).
     reason : str
         Why this storage, or why none.
+    fused : bool
+        Each ``short4`` record's ``w`` holds the voxel's raw value, and the kernels sample from the
+        records (``-DGRADIENT_FUSED=1``).
     """
 
     cl_type: str | None
     raw: bool
     nbytes: int
     reason: str
+    fused: bool = False
 
     def unit_scale(self, scale: float) -> float:
         """Factor from the stored differences to differences of 0..1 values (``scale``: the value scale)."""
         return scale if self.raw else 1.0
 
 
-def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes: int) -> GradientPlan:
+#: Value types whose raw 16 bits a fused ``short4`` record's ``w`` holds.
+FUSABLE_VALUES = ("short", "ushort")
+
+
+def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes: int,
+                  fuse: bool = False) -> GradientPlan:
     """Choose the gradient volume's storage for an uploaded dense volume.
 
     Parameters
@@ -65,6 +81,9 @@ def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes
         Voxels of the box.
     limit_bytes, global_mem_bytes : int
         The device's largest buffer and its whole memory.
+    fuse : bool
+        Fuse the values into the records where they fit (``short4`` of a ``short`` or ``ushort``
+        volume); the caller decides whether fusing pays on its device.
     """
     integer = storage["type"] != "float"
     windowed = storage["windowed"]
@@ -85,7 +104,10 @@ def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes
                             f"gradient volume ({nbytes / 2**20:.0f} MiB of {cl_type}) exceeds {budget / 2**20:.0f} MiB "
                             f"(the device's largest buffer, or {MEMORY_SHARE:.0%} of its memory): six reads per "
                             "shaded sample")
-    return GradientPlan(cl_type, raw, nbytes, f"{cl_type}: {why}")
+    fused = fuse and cl_type == "short4" and storage["type"] in FUSABLE_VALUES
+    if fused:
+        why += "; fused: each record also holds its voxel's value, which the samples read"
+    return GradientPlan(cl_type, raw, nbytes, f"{cl_type}: {why}", fused)
 
 
 def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_xyz, scale: float, offset: float,
@@ -102,7 +124,7 @@ def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_x
     params["misc"] = (0.0, 0.0, scale, offset)
     defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
                "VOXEL_WINDOWED": int(storage["windowed"]), "GRAD_T": plan.cl_type, "GRAD_RAW": int(plan.raw),
-               "GRAD_PACKED": int(plan.cl_type == "uint")}
+               "GRAD_PACKED": int(plan.cl_type == "uint"), "GRADIENT_FUSED": int(plan.fused)}
     built = programs.get(context, "gradient.cl", defines, kernel_name="gradient")
     buf = cl.Buffer(context, cl.mem_flags.READ_WRITE, size=max(plan.nbytes, 16))
     t0 = time.perf_counter()

@@ -29,8 +29,16 @@ from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction
 from ..volume import Volume
-from .devices import PacketChoice, describe, import_pyopencl, preferred_lanes, preferred_packet, preferred_storage
-from .gradients import GradientPlan, build_gradient, plan_gradient
+from .devices import (
+    PacketChoice,
+    describe,
+    import_pyopencl,
+    preferred_lanes,
+    preferred_packet,
+    preferred_records,
+    preferred_storage,
+)
+from .gradients import FUSABLE_VALUES, GradientPlan, build_gradient, plan_gradient
 from .programs import PROGRAMS, ProgramCache, launch
 
 log = logging.getLogger(__name__)
@@ -155,6 +163,8 @@ def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: Rende
             "LUT_SIZE": LUT_SIZE, "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": int(lanes),
             "PACKET_ROWS": int(packet_rows), "GRADIENT_VOLUME": int(kind is not None), "GRAD_T": kind or "float4",
             "GRAD_PACKED": int(kind == "uint"), "GRAD_INT": int(kind == "short4"),
+            "GRADIENT_FUSED": int(gradient is not None and gradient.fused),
+            "VOXEL_SIGNED": int(storage["type"] == "short"),
             "SHININESS_INT": shininess_define(settings.shading.shininess)}
 
 
@@ -315,6 +325,12 @@ class Renderer:
         :data:`DELAY_GROUP_SHAPE` unless ``local_size`` says otherwise): the threshold counts its
         work-items, default half the group.  The sequential baseline has groups of one, so there
         it shades at once (RBDV's rule).
+    fused_records : bool, optional
+        Sample a ``short4`` gradient volume's records, which then also hold each voxel's value, and
+        reuse them for the shading (``gradients.py``; the same image).  The default, ``None``,
+        follows what ``bench/drivers.py`` measured on the device's driver
+        (:func:`~.devices.preferred_records`): separate records unless fused ones were measured
+        faster.  Needs a little-endian device; other gradient types are never fused.
     packet_rows : int, optional
         Rows of the image a packet's lanes cover (``lanes // packet_rows`` pixels each; a divisor of
         ``lanes``); default what ``bench/drivers.py`` measured for the driver
@@ -326,7 +342,7 @@ class Renderer:
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool | None = None,
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
                  gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None,
-                 packet_rows: int | None = None) -> None:
+                 packet_rows: int | None = None, fused_records: bool | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -345,6 +361,7 @@ class Renderer:
         self.footprint = footprint
         self.compact_storage = compact_storage
         self.gradient_volume = gradient_volume
+        self.fused_records = fused_records
         self.macrocell_log2 = MACROCELL_LOG2 if macrocells else 0
         # One ray per work-item has no packet to delay within: the work-group votes (delay_group.cl)
         self.group_vote = self.lanes == 1 and not sequential
@@ -511,6 +528,10 @@ class Renderer:
         if self._gradient is not None and self._gradient[0] == key:
             return self._gradient[1], self._gradient[2]
         plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes, int(self.device.global_mem_size))
+        fuse, records = self._records_choice(plan, storage)
+        if fuse:
+            plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes,
+                                 int(self.device.global_mem_size), fuse=True)
         buf, seconds = None, 0.0
         if plan.cl_type is not None:
             try:
@@ -522,9 +543,22 @@ class Renderer:
                                     "reads per shaded sample")
         if plan.cl_type is None:
             log.info("%s: %s", volume.name, plan.reason)
-        storage["gradient"] = {"type": plan.cl_type, "bytes": plan.nbytes, "build_s": seconds, "reason": plan.reason}
+        storage["gradient"] = {"type": plan.cl_type, "bytes": plan.nbytes, "build_s": seconds, "reason": plan.reason,
+                               "fused": plan.fused, "records": records}
         self._gradient = (key, buf, plan, seconds)
         return buf, plan
+
+    def _records_choice(self, plan: GradientPlan, storage: dict) -> tuple[bool, str]:
+        """Whether the gradient volume of ``plan`` gets fused records on this renderer, and why."""
+        if plan.cl_type is None:
+            return False, "none: no gradient volume"
+        if plan.cl_type != "short4" or storage["type"] not in FUSABLE_VALUES:
+            return False, f"separate: only short4 records of 16-bit values fuse ({plan.cl_type} of {storage['type']})"
+        if not self.device.endian_little:
+            return False, "separate: fused records are unpacked little-endian"
+        if self.fused_records is not None:
+            return bool(self.fused_records), f"{'fused' if self.fused_records else 'separate'}: asked for"
+        return preferred_records(self.device, plan.cl_type)
 
     def dense_inputs(self, volume: Volume, table: np.ndarray) -> DenseInputs:
         """The device buffers a render of the dense ``volume`` with step table ``table`` reads: the
