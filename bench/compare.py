@@ -9,9 +9,14 @@ and ``make compare`` (:mod:`.compare_cli`).  Per volume, in one process:
    untimed (it builds its gradient and min/max tables then) and every Volray
    variant renders once untimed (kernel builds, uploads, AUTO's measurements);
 2. every other variant (BVR, ERT, ESS, TVS, RBDV, DELAY) renders ``rounds`` times in a block;
-3. ``rounds`` rounds of (VTK ``Render()``, Volray FAST, Volray AUTO): the two
-   contenders of the target alternate, so drift on a shared machine falls on
-   both alike.
+3. ``rounds`` rounds of (VTK, VTK, Volray FAST, Volray FAST, Volray AUTO): the
+   two contenders of the target alternate, so drift on a shared machine falls on
+   both alike, and each side's first render after the other's is a *switch*
+   render, kept apart: FAST right after VTK once took 1.5x as long as AUTO (the
+   same kernel) right after FAST, so timing only one side's first render would
+   charge the switch to it alone.  The ratio divides the renders that follow a
+   render of their own side (both warm); the switch renders' medians and their
+   own ratio are reported beside it.
 
 Times are medians.  Volray's time is the OpenCL kernel time
 (``RenderResult.kernel_s``, profiling events: uploads and builds excluded);
@@ -138,9 +143,11 @@ def compare_volume(volume: Volume, renderer, settings: RenderSettings, peer: Cal
         for variant in BLOCK_VARIANTS:
             for _ in range(rounds):
                 run(variant)
-        vtk_times = []
-        for _ in range(rounds):  # the alternation: (VTK, FAST, AUTO) per round
+        vtk_times, vtk_switch, volray_switch = [], [], []
+        for _ in range(rounds):  # the alternation: (VTK switch, VTK, FAST switch, FAST, AUTO) per round
+            vtk_switch.append(view.render())
             vtk_times.append(view.render())
+            volray_switch.append(renderer.render(volume, tf, camera, settings, ALTERNATED[0]).kernel_s)
             for variant in ALTERNATED:
                 run(variant)
         vtk_rgb = view.image()
@@ -155,6 +162,9 @@ def compare_volume(volume: Volume, renderer, settings: RenderSettings, peer: Cal
     row = {"volume": name, "shape": [int(n) for n in volume.data.shape], "dtype": str(volume.data.dtype),
            "spacing": [float(s) for s in volume.spacing], "transfer_function": tf.name,
            "vtk_s": vtk_s, "vtk_all_s": vtk_times, "vtk_first_s": vtk_first, "vtk": info,
+           "switch": {"vtk_s": _median(vtk_switch), "vtk_all_s": vtk_switch, "volray_variant": ALTERNATED[0],
+                      "volray_s": _median(volray_switch), "volray_all_s": volray_switch,
+                      "ratio": _median(vtk_switch) / _median(volray_switch)},
            "best_variant": best, "best_s": variants[best]["kernel_s"], "best_wall_s": variants[best]["wall_s"],
            "ratio": vtk_s / variants[best]["kernel_s"], "ratio_wall": vtk_s / variants[best]["wall_s"],
            "bvr_ratio": vtk_s / variants["BVR"]["kernel_s"],
@@ -169,7 +179,8 @@ def compare_volume(volume: Volume, renderer, settings: RenderSettings, peer: Cal
         write_png(pngs["diff"], to_png_rgba8(np.abs(rgb[best] - vtk_rgb) * 4.0))  # x4: small differences show
         row["png"] = {k: p.name for k, p in pngs.items()}
     log(f"  compare: {name} VTK {vtk_s:.3f} s, best {best} {variants[best]['kernel_s']:.4f} s kernel: "
-        f"x{row['ratio']:.2f}; image RMSE {row['image_rmse']:.4f}")
+        f"x{row['ratio']:.2f}; image RMSE {row['image_rmse']:.4f}; after a switch VTK {row['switch']['vtk_s']:.3f} s, "
+        f"FAST {row['switch']['volray_s']:.4f} s: x{row['switch']['ratio']:.2f}")
     return row
 
 
@@ -202,7 +213,8 @@ def compare_volumes(volumes: list[tuple[str, Volume]], settings: RenderSettings,
 #: How each time was taken, for the JSON and the Markdown.
 TIMING = ("Volray: median OpenCL kernel seconds (profiling events; uploads and builds excluded), wall beside it; "
           "VTK: median wall seconds of Render(); after one untimed render of each; BVR, ERT, ESS, TVS, RBDV and DELAY in "
-          "blocks, then rounds of (VTK, FAST, AUTO) alternating in one process")
+          "blocks, then rounds of (VTK, VTK, FAST, FAST, AUTO) alternating in one process, where each side's first "
+          "render after the other's (the switch render) is kept apart and the second is timed")
 
 
 def geomean(values: list[float]) -> float | None:

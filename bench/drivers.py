@@ -27,10 +27,11 @@ float32 values (their gradient volume ``float4``), alternating; :func:`choose_st
 for a driver and a compact gradient type (packed ``uint``, ``short4``) only where it was faster by
 :data:`STORAGE_MARGIN` on every such volume, and the renderer follows that rule
 (:func:`addon.core.opencl.devices.preferred_storage`).  Before that, on the volumes whose
-``short4`` gradient records can also hold their values, FAST and AUTO render with separate and with
-fused records, alternating; :func:`choose_records` keeps fused records where they were faster by
-:data:`RECORDS_MARGIN` (:func:`addon.core.opencl.devices.preferred_records`), and the storage
-comparison's compact side uses them, so float32 must beat the fastest compact form.
+gradient records can also hold their values (8- and 16-bit values), FAST and AUTO render with
+separate and with fused records, alternating; :func:`choose_records` keeps fused records per
+separate records' type (``uint``, ``short4``) where they were faster by :data:`RECORDS_MARGIN`
+(:func:`addon.core.opencl.devices.preferred_records`), and the storage comparison's compact side
+uses them, so float32 must beat the fastest compact form.
 
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
@@ -74,8 +75,9 @@ STORAGE_MARGIN = 1.10
 STORAGE_VARIANTS: tuple[str, ...] = ("FAST", "AUTO")
 
 #: How much faster fused gradient records (``short4`` records that also hold the values) must be to
-#: replace separate ones.  Smaller than :data:`STORAGE_MARGIN`: fusing changes no pixel and no memory,
-#: so a wrong pick costs only time.  Two alternating runs on the AMD EPYC (abdomen CT, FAST / AUTO)
+#: replace separate ones.  Smaller than :data:`STORAGE_MARGIN`: fusing changes no pixel, and memory only
+#: on 8-bit volumes (8 bytes a voxel instead of 5, and never past the device's share), so a wrong pick
+#: costs only time.  Two alternating runs on the AMD EPYC (abdomen CT, FAST / AUTO)
 #: put fused over separate at x1.09 / x1.11 and x1.11 / x1.10 on Intel's driver, and at x0.96 / x1.07
 #: and x0.94 / x0.97 on PoCL.
 RECORDS_MARGIN = 1.05
@@ -200,7 +202,8 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows).items() if e["packet_lanes"] == lanes_for.get(p)}
     # fused records before the storage: float32 must beat the fastest compact form to replace it
     records_rows = _records_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
-    fused_for = {p: e["records"].get("short4") == "fused" for p, e in choose_records(records_rows).items()}
+    fused_for = {p: frozenset(kind for kind, c in e["records"].items() if c == "fused")
+                 for p, e in choose_records(records_rows).items()}
     storage_rows = _storage_rows(found, lanes_for, rows_for, fused_for, vols, settings,
                                  max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
@@ -220,7 +223,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
 def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols, settings: RenderSettings,
                   repeats: int) -> list[dict]:
     """FAST and AUTO with compact and with float32 storage, per driver at its lanes and packet shape (compact with
-    the records ``fused_for`` chose: platform -> fused or not), alternating render by render."""
+    the records ``fused_for`` chose: platform -> the gradient types it fuses), alternating render by render."""
     from addon.core.errors import VolrayError
     from addon.core.opencl.renderer import Renderer
 
@@ -229,7 +232,7 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols,
         if name not in lanes_for:
             continue
         pair = {compact: Renderer(dev, lanes=lanes_for[name], compact_storage=compact, packet_rows=rows_for.get(name, 1),
-                                  fused_records=fused_for.get(name, False))
+                                  fused_records=fused_for.get(name, frozenset()))
                 for compact in (True, False)}
         try:
             for bv in vols:
@@ -247,7 +250,8 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols,
                     gradient = first[True].storage.get("gradient") or {}
                     row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
                            "packet_rows": rows_for.get(name, 1), "compact_type": first[True].storage["type"],
-                           "gradient_type": gradient.get("type"), "compact_fused": bool(gradient.get("fused")),
+                           "gradient_type": gradient.get("separate_type", gradient.get("type")),
+                           "compact_fused": bool(gradient.get("fused")),
                            "compact_s": statistics.median(times[True]), "float_s": statistics.median(times[False]),
                            "compact_times": times[True], "float_times": times[False],
                            "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
@@ -263,7 +267,9 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols,
 
 def _records_rows(found, lanes_for: dict, rows_for: dict, vols, settings: RenderSettings, repeats: int) -> list[dict]:
     """FAST and AUTO with separate and with fused gradient records, per driver at its lanes and packet shape, on
-    the volumes whose records can fuse (``short4`` of 16-bit values), alternating render by render."""
+    the volumes whose records can fuse (8- and 16-bit values), alternating render by render.  Each row is
+    filed under its separate records' type (``uint`` for 8-bit values, ``short4`` for 16-bit ones): the
+    choice is made per type, since fusing widens the 8-bit volumes' records and not the others'."""
     from addon.core.errors import VolrayError
     from addon.core.opencl.renderer import Renderer
 
@@ -290,7 +296,7 @@ def _records_rows(found, lanes_for: dict, rows_for: dict, vols, settings: Render
                         continue
                     row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
                            "packet_rows": rows_for.get(name, 1), "values": first[True].storage["type"],
-                           "gradient_type": first[True].storage["gradient"]["type"],
+                           "gradient_type": first[True].storage["gradient"]["separate_type"],
                            "separate_s": statistics.median(times[False]), "fused_s": statistics.median(times[True]),
                            "separate_times": times[False], "fused_times": times[True],
                            "max_abs_diff": float(abs(first[True].image - first[False].image).max())}
@@ -587,8 +593,9 @@ def drivers_md(results: dict) -> str:
     records = results.get("records_rows") or []
     if records:
         parts += [("Gradient records, per driver at its chosen lanes and packet shape (separate and fused alternating "
-                   "render by render; fused: each record also holds its voxel's value, which the samples read):"), "",
-                  "| volume | variant | driver | values + records | separate s | fused s | separate / fused | max abs diff |",
+                   "render by render; fused: each record also holds its voxel's value, which the samples read, in "
+                   "short4 records, so 8-bit values' uint records are widened):"), "",
+                  "| volume | variant | driver | values + separate records | separate s | fused s | separate / fused | max abs diff |",
                   "|---|---|---|---|---:|---:|---:|---:|"]
         parts += [f"| {r['volume']} | {r['variant']} | {_short(r['platform'])} {r['lanes']} lanes{_packet_text(r)} | "
                   f"{r['values']} + {r['gradient_type']} | {r['separate_s']:.4f} | {r['fused_s']:.4f} | "

@@ -45,6 +45,18 @@ def compare_table(rows: list[dict]) -> str:
                     _f(r["ratio_wall"], 2), _f(r["bvr_ratio"], 2), _f(r["image_rmse"], 4)] for r in rows])
 
 
+def switch_table(rows: list[dict]) -> str:
+    """Each side's first render after the other's (the switch renders), beside the timed ones that follow them."""
+    body = [[r["volume"], _f(r["switch"]["vtk_s"], 4), _f(r["vtk_s"], 4),
+             _f(r["switch"]["vtk_s"] / r["vtk_s"], 2), r["switch"]["volray_variant"], _f(r["switch"]["volray_s"], 4),
+             _f(r["variants"][r["switch"]["volray_variant"]]["kernel_s"], 4),
+             _f(r["switch"]["volray_s"] / r["variants"][r["switch"]["volray_variant"]]["kernel_s"], 2),
+             _f(r["switch"]["ratio"], 2)] for r in rows if r.get("switch")]
+    return _table(["volume", "VTK after Volray s", "VTK after VTK s", "VTK switch / warm", "Volray variant",
+                   "after VTK s", "after itself s", "Volray switch / warm", "VTK / Volray, both after a switch"],
+                  body) if body else ""
+
+
 def variants_table(rows: list[dict]) -> str:
     """Every variant's median kernel seconds per volume, and its image's RMSE against VTK."""
     header_row = ["variant"] + [f"{r['volume']} {k}" for r in rows for k in ("kernel s", "wall s", "RMSE")]
@@ -81,6 +93,13 @@ def compare_md(result: dict, title: str = "Volray against VTK vtkFixedPointVolum
               (f"Target: {summ['target']}: {'**met on every volume**' if summ['all_met'] else '**not met**'}"
               f" (met on {len(summ['met_on'])} of {len(rows)}); geometric mean {summ['geomean_verdict']}."), ""]
     parts += [f"- {volume}: {text}" for volume, text in summ["per_volume"].items()] + [""]
+    switches = switch_table(rows)
+    if switches:
+        parts += ["#### After a switch", "",
+                  ("Each round renders VTK twice, then FAST twice, then AUTO: the first render of each side after "
+                   "the other's is a switch render, the second is the one timed above (both sides warm). A switch "
+                   "ratio above 1 is what the other side's work left behind (threads spinning down or waking up, "
+                   "caches refilled), charged here to neither side."), "", switches, ""]
     parts += ["#### Every variant", "", variants_table(rows), ""]
     pngs = [r for r in rows if r.get("png")]
     if pngs:

@@ -7,8 +7,9 @@
  *                    units by the shading with the value scale;
  *   -DGRAD_T=float4: differences of the 0..1 values (float storage, or a window that clamps
  *                    each voxel, which only the unit values see).
- * With -DGRADIENT_FUSED=1 (short4 of a short or ushort volume) w holds the voxel's own 16 bits, so
- * the renderers read a sample's values from these records and reuse them for its shading.
+ * With -DGRADIENT_FUSED=1 (short4 of a short, ushort or uchar volume; -DVOXEL_BYTES=1 or 2) w holds
+ * the voxel's own value (its 16 bits, or the 8 bits widened), so the renderers read a sample's
+ * values from these records and reuse them for its shading.
  * NaN voxels give NaN differences, so the shading's "a NaN neighbour: no normal" still holds.
  */
 #include "volray.h"
@@ -47,7 +48,9 @@ __kernel void gradient(__global const VOXEL_T *vol, const Params P_in, __global 
     g.x = DIFF(vol[xp], vol[xm]);
     g.y = DIFF(vol[yp], vol[ym]);
     g.z = DIFF(vol[zp], vol[zm]);
-#if GRADIENT_FUSED
+#if GRADIENT_FUSED && VOXEL_BYTES == 1
+    g.w = (short)vol[at];      /* an 8-bit value, 0..255 */
+#elif GRADIENT_FUSED
     g.w = as_short(vol[at]);   /* the raw bits; dense.h unpacks them with VOXEL_T's sign */
 #else
     g.w = 0;

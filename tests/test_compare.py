@@ -75,7 +75,12 @@ def test_markdown_has_the_table_the_mean_the_target_and_the_reasons():
               "machine": {"cpu": "Test CPU", "cores": 2, "date": "2026-01-01"}, "rounds": 3,
               "settings": {"width": 512, "height": 512, "step": 0.5, "transfer_function": "preset_for(volume)",
                            "camera": "Camera.orbit_volume(volume)"}, "colour_space": compare.COLOUR_SPACE}
+    assert "After a switch" not in compare_md(result)  # rows measured before the switch renders: no table
+    rows[0]["switch"] = {"vtk_s": 0.12, "vtk_all_s": [0.12], "volray_variant": "FAST", "volray_s": 0.075,
+                         "volray_all_s": [0.075], "ratio": 1.6}
     text = compare_md(result)
+    assert "#### After a switch" in text
+    assert "| engine | 0.1200 | 0.0800 | 1.50 | FAST | 0.0750 | 0.0500 | 1.50 | 1.60 |" in text
     assert "| engine | 8x16x16 | 0.0800 | 0.500 | FAST | 0.0500 |" in text
     assert "| 1.60 |" in text and "0.0312" in text
     mean = np.sqrt(0.08 / 0.05 * 0.25 / 0.36)
@@ -116,10 +121,13 @@ class FakeView:
 
     def __init__(self, volume, tf, camera, settings) -> None:
         self.shape = (settings.height, settings.width, 3)
+        self.renders = 0
 
     def render(self) -> float:
+        """0.5 s the first time, then 0.4 s (a switch render) and 0.25 s (the timed one) by turns."""
         FakeView.calls.append("vtk")
-        return 0.25
+        self.renders += 1
+        return 0.5 if self.renders == 1 else (0.4 if self.renders % 2 == 0 else 0.25)
 
     def image(self) -> np.ndarray:
         return np.full(self.shape, 0.1)
@@ -146,12 +154,16 @@ def test_the_command_writes_json_and_markdown(tmp_path: Path, fake_vtk):
     assert rc == 0
     data = json.loads((out / "compare.json").read_text())
     assert [r["volume"] for r in data["rows"]] == ["engine_like", "metal_plate"]
-    assert FakeView.calls == ["vtk", "vtk", "vtk", "close"] * 2  # one untimed render, then one per round
+    # one untimed render, then per round a switch render (after Volray's) and the timed one (after VTK's own)
+    assert FakeView.calls == (["vtk"] * 5 + ["close"]) * 2
     for row in data["rows"]:
         times = {v: row["variants"][v]["kernel_s"] for v in compare.ALL_VARIANTS}
         assert row["best_variant"] == min(times, key=times.get) and row["best_s"] == times[row["best_variant"]]
         assert row["vtk_s"] == 0.25 and row["ratio"] == pytest.approx(0.25 / row["best_s"])
         assert row["shape"] == [12, 12, 12] and len(row["vtk_all_s"]) == 2
+        assert row["vtk_first_s"] == 0.5 and row["switch"]["vtk_all_s"] == [0.4, 0.4]  # kept apart, not timed
+        assert len(row["switch"]["volray_all_s"]) == 2 and row["switch"]["volray_variant"] == "FAST"
+        assert row["switch"]["ratio"] == pytest.approx(0.4 / row["switch"]["volray_s"])
         assert all(len(row["variants"][v]["kernel_all_s"]) == 2 for v in compare.ALL_VARIANTS)
         assert all((out / name).is_file() for name in row["png"].values())
         ours = decode_png_rgba8((out / row["png"]["volray"]).read_bytes())[..., :3] / 255.0  # the best variant's

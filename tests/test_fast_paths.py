@@ -124,6 +124,19 @@ def test_gradient_storage_plan():
     assert too_big.cl_type is None and "six reads" in too_big.reason
 
 
+def test_fused_records_widen_8_bit_values_only_where_they_fit():
+    byte, small = {"type": "uchar", "windowed": False, "raw_span": 255}, 1 << 30
+    widened = plan_gradient(byte, 10, small, small, fuse=True)
+    assert (widened.cl_type, widened.fused, widened.nbytes) == ("short4", True, 80)
+    # 1000 voxels: 4000 bytes as uint fit a 6000-byte budget (a quarter of 24000), 8000 as short4 do not
+    tight = plan_gradient(byte, 1000, 6000, 24000, fuse=True)
+    assert (tight.cl_type, tight.fused) == ("uint", False) and "not fused" in tight.reason
+    ct = {"type": "short", "windowed": False, "raw_span": 4095}
+    assert plan_gradient(ct, 10, small, small, fuse=True).fused
+    assert not plan_gradient(ct, 1000, 6000, 24000, fuse=True).cl_type  # short4 either way: six reads
+    assert not plan_gradient({**byte, "windowed": True}, 10, small, small, fuse=True).fused  # float4: never fused
+
+
 # ---------------------------------------------------------------- macrocells
 def test_macrocell_flags_are_any_of_their_bricks():
     visible = np.zeros((5, 6, 9), np.uint8)
@@ -280,6 +293,8 @@ FUSABLE = {
     "int16 CT (signed, negative values)": noise(np.int16, -1000, 3000),
     # unsigned values above 32767 (span 30000: still short4): the record's top bits are not a sign
     "uint16 above 32767": noise(np.uint16, 30000, 60000),
+    # 8-bit values: their separate records are three 10-bit fields (uint); fused ones are short4
+    "uint8 (packed uint records when separate)": noise(np.uint8, 0, 255),
 }
 
 
@@ -313,7 +328,7 @@ def _measured_records(device, rule: dict) -> dict:
                                                        "records_s": times}}}
 
 
-def test_records_fuse_where_measured_faster_and_only_short4_of_16_bit_values(device, monkeypatch):
+def test_records_fuse_where_measured_faster_per_gradient_type_and_only_integer_records(device, monkeypatch):
     from addon.core.opencl import devices
 
     ct, byte = noise(np.int16, -1000, 3000), noise(np.uint8, 0, 255)
@@ -322,12 +337,19 @@ def test_records_fuse_where_measured_faster_and_only_short4_of_16_bit_values(dev
     follows = Renderer(device, compact_storage=True)
     fused = follows.render(ct, TF, camera, S, "FAST").storage["gradient"]
     assert fused["fused"] and fused["records"].startswith("fused: measured") and "0.200 s" in fused["records"]
-    packed = follows.render(byte, TF, camera, S, "FAST").storage["gradient"]
-    assert packed["type"] == "uint" and not packed["fused"] and "only short4" in packed["records"]
+    packed = follows.render(byte, TF, camera, S, "FAST").storage["gradient"]  # uint records: measured apart
+    assert packed["type"] == "uint" and not packed["fused"] and "uint records not measured" in packed["records"]
+    monkeypatch.setattr(devices, "_measured", _measured_records(device, {"short4": "separate", "uint": "fused"}))
+    both = Renderer(device, compact_storage=True)
+    widened = both.render(byte, TF, camera, S, "FAST").storage["gradient"]
+    assert widened["type"] == "short4" and widened["fused"] and "for uint records" in widened["records"]
+    assert not both.render(ct, TF, camera, S, "FAST").storage["gradient"]["fused"]  # its own type's rule
+    monkeypatch.setattr(devices, "_measured", _measured_records(device, {"short4": "fused"}))
     asked = Renderer(device, compact_storage=True, fused_records=False).render(ct, TF, camera, S, "FAST")
     assert not asked.storage["gradient"]["fused"] and "asked for" in asked.storage["gradient"]["records"]
     floats = Renderer(device, compact_storage=False, fused_records=True).render(ct, TF, camera, S, "FAST")
     assert floats.storage["gradient"]["type"] == "float4" and not floats.storage["gradient"]["fused"]
+    assert "only the integer records" in floats.storage["gradient"]["records"]
     monkeypatch.setattr(devices, "_measured", _measured_records(device, {"short4": "separate"}))
     kept = Renderer(device, compact_storage=True).render(ct, TF, camera, S, "FAST").storage["gradient"]
     assert not kept["fused"] and kept["records"].startswith("separate: measured")

@@ -407,10 +407,12 @@ def preferred_records(device, gradient_type: str, measured: dict | None = None) 
     """Whether a dense volume's ``gradient_type`` records on ``device`` also hold its values (fused): what
     ``bench/drivers.py`` measured.
 
-    Fused records (``gradients.py``) make every sample an 8-byte load per corner instead of a 2-byte
-    one, and save the shaded samples their second load; separate records are the default, fused
-    ones are chosen only where the driver's measurement found them faster (``records`` of its
-    entry in ``cpu_drivers.json``: gradient type -> ``"fused"`` or ``"separate"``).
+    Fused records (``gradients.py``) make every sample an 8-byte load per corner instead of a 1- or
+    2-byte one, and save the shaded samples their second load (of a 4-byte ``uint`` or 8-byte
+    ``short4`` record); separate records are the default, fused ones are chosen only where the
+    driver's measurement found them faster, per ``gradient_type``, the separate records' type
+    (``records`` of its entry in ``cpu_drivers.json``: ``uint`` or ``short4`` -> ``"fused"`` or
+    ``"separate"``).
 
     Returns
     -------

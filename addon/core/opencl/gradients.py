@@ -13,9 +13,11 @@ its memory it may take), the kernels fall back to six reads and the render says 
 A ``short4`` record has a spare ``w``.  *Fused* records keep the voxel's raw 16-bit value there,
 so a sample reads its eight corners' records instead of eight values and its shading reuses them
 (``-DGRADIENT_FUSED=1``; the image is the same).  That trades a 2-byte load for an 8-byte one on
-every sample, transparent ones included, for no second load on shaded ones: which wins depends on
-the driver, so the renderer follows what ``bench/drivers.py`` measured
-(:func:`~.devices.preferred_records`).
+every sample, transparent ones included, for no second load on shaded ones.  An 8-bit volume's
+``uint`` records (three 10-bit fields) have no room left, so fusing widens them to ``short4``
+(8 bytes a voxel instead of 4 + 1), and only where the wider records fit.  Which wins depends on
+the driver and the records, so the renderer follows what ``bench/drivers.py`` measured per
+separate records' type (:func:`~.devices.preferred_records`).
 """
 
 from __future__ import annotations
@@ -64,8 +66,10 @@ class GradientPlan:
         return scale if self.raw else 1.0
 
 
-#: Value types whose raw 16 bits a fused ``short4`` record's ``w`` holds.
-FUSABLE_VALUES = ("short", "ushort")
+#: Bytes of each OpenCL value type the values are stored as.
+VOXEL_BYTES = {"uchar": 1, "short": 2, "ushort": 2, "float": 4}
+#: Value types whose raw bits a fused ``short4`` record's ``w`` holds (an 8-bit value widened to 16 bits).
+FUSABLE_VALUES = ("uchar", "short", "ushort")
 
 
 def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes: int,
@@ -82,13 +86,30 @@ def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes
     limit_bytes, global_mem_bytes : int
         The device's largest buffer and its whole memory.
     fuse : bool
-        Fuse the values into the records where they fit (``short4`` of a ``short`` or ``ushort``
-        volume); the caller decides whether fusing pays on its device.
+        Fuse the values into the records where they fit: ``short4`` records of a ``short`` or
+        ``ushort`` volume, and of a ``uchar`` volume, whose three 10-bit fields (``uint``) leave
+        no room for its value, so fusing widens its records to ``short4`` (8 bytes a voxel
+        instead of 4 + 1); the caller decides whether fusing pays on its device.
     """
+    if fuse and storage["type"] in FUSABLE_VALUES:
+        fused = _plan(storage, voxels, limit_bytes, global_mem_bytes, widen=True)
+        if fused.cl_type == "short4":
+            return GradientPlan("short4", True, fused.nbytes, fused.reason + "; fused: each record also holds its "
+                                "voxel's value, which the samples read", True)
+        separate = _plan(storage, voxels, limit_bytes, global_mem_bytes)
+        if fused.cl_type is None and separate.cl_type is not None:  # widened, the records would not fit
+            return GradientPlan(separate.cl_type, separate.raw, separate.nbytes,
+                                f"{separate.reason}; not fused: {fused.reason.split(':', 1)[0]}")
+        return separate
+    return _plan(storage, voxels, limit_bytes, global_mem_bytes)
+
+
+def _plan(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes: int, widen: bool = False) -> GradientPlan:
+    """:func:`plan_gradient` without fusing; ``widen`` gives 8-bit values ``short4`` records instead of ``uint``."""
     integer = storage["type"] != "float"
     windowed = storage["windowed"]
     span = storage.get("raw_span", 1 << 16)
-    if integer and not windowed and span <= 511:
+    if integer and not windowed and span <= 511 and not widen:
         cl_type, raw, why = "uint", True, "raw integer differences fit three 10-bit fields (exact)"
     elif integer and not windowed and span <= 32767:
         cl_type, raw, why = "short4", True, "raw integer differences fit 16 bits (exact)"
@@ -104,10 +125,7 @@ def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes
                             f"gradient volume ({nbytes / 2**20:.0f} MiB of {cl_type}) exceeds {budget / 2**20:.0f} MiB "
                             f"(the device's largest buffer, or {MEMORY_SHARE:.0%} of its memory): six reads per "
                             "shaded sample")
-    fused = fuse and cl_type == "short4" and storage["type"] in FUSABLE_VALUES
-    if fused:
-        why += "; fused: each record also holds its voxel's value, which the samples read"
-    return GradientPlan(cl_type, raw, nbytes, f"{cl_type}: {why}", fused)
+    return GradientPlan(cl_type, raw, nbytes, f"{cl_type}: {why}")
 
 
 def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_xyz, scale: float, offset: float,
@@ -124,7 +142,8 @@ def build_gradient(cl, context, queue, programs, vol_buf, storage: dict, shape_x
     params["misc"] = (0.0, 0.0, scale, offset)
     defines = {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
                "VOXEL_WINDOWED": int(storage["windowed"]), "GRAD_T": plan.cl_type, "GRAD_RAW": int(plan.raw),
-               "GRAD_PACKED": int(plan.cl_type == "uint"), "GRADIENT_FUSED": int(plan.fused)}
+               "GRAD_PACKED": int(plan.cl_type == "uint"), "GRADIENT_FUSED": int(plan.fused),
+               "VOXEL_BYTES": VOXEL_BYTES[storage["type"]]}
     built = programs.get(context, "gradient.cl", defines, kernel_name="gradient")
     buf = cl.Buffer(context, cl.mem_flags.READ_WRITE, size=max(plan.nbytes, 16))
     t0 = time.perf_counter()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -325,12 +326,14 @@ class Renderer:
         :data:`DELAY_GROUP_SHAPE` unless ``local_size`` says otherwise): the threshold counts its
         work-items, default half the group.  The sequential baseline has groups of one, so there
         it shades at once (RBDV's rule).
-    fused_records : bool, optional
-        Sample a ``short4`` gradient volume's records, which then also hold each voxel's value, and
-        reuse them for the shading (``gradients.py``; the same image).  The default, ``None``,
-        follows what ``bench/drivers.py`` measured on the device's driver
-        (:func:`~.devices.preferred_records`): separate records unless fused ones were measured
-        faster.  Needs a little-endian device; other gradient types are never fused.
+    fused_records : bool or collection of str, optional
+        Sample the integer gradient volume's records, which then also hold each voxel's value, and
+        reuse them for the shading (``gradients.py``; the same image): ``short4`` records of 16-bit
+        values, and 8-bit values' ``uint`` records, widened to ``short4`` to make room.  ``True``
+        fuses both, ``False`` neither, a collection of those two type names the ones it names.  The
+        default, ``None``, follows what ``bench/drivers.py`` measured on the device's driver per
+        type (:func:`~.devices.preferred_records`): separate records unless fused ones were measured
+        faster.  Needs a little-endian device; ``float4`` records are never fused.
     packet_rows : int, optional
         Rows of the image a packet's lanes cover (``lanes // packet_rows`` pixels each; a divisor of
         ``lanes``); default what ``bench/drivers.py`` measured for the driver
@@ -342,7 +345,7 @@ class Renderer:
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool | None = None,
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
                  gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None,
-                 packet_rows: int | None = None, fused_records: bool | None = None) -> None:
+                 packet_rows: int | None = None, fused_records: bool | Collection[str] | None = None) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -528,6 +531,7 @@ class Renderer:
         if self._gradient is not None and self._gradient[0] == key:
             return self._gradient[1], self._gradient[2]
         plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes, int(self.device.global_mem_size))
+        separate_type = plan.cl_type  # what the measured choices are filed under (devices.py)
         fuse, records = self._records_choice(plan, storage)
         if fuse:
             plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes,
@@ -544,7 +548,7 @@ class Renderer:
         if plan.cl_type is None:
             log.info("%s: %s", volume.name, plan.reason)
         storage["gradient"] = {"type": plan.cl_type, "bytes": plan.nbytes, "build_s": seconds, "reason": plan.reason,
-                               "fused": plan.fused, "records": records}
+                               "fused": plan.fused, "records": records, "separate_type": separate_type}
         self._gradient = (key, buf, plan, seconds)
         return buf, plan
 
@@ -552,12 +556,15 @@ class Renderer:
         """Whether the gradient volume of ``plan`` gets fused records on this renderer, and why."""
         if plan.cl_type is None:
             return False, "none: no gradient volume"
-        if plan.cl_type != "short4" or storage["type"] not in FUSABLE_VALUES:
-            return False, f"separate: only short4 records of 16-bit values fuse ({plan.cl_type} of {storage['type']})"
+        if plan.cl_type not in ("short4", "uint") or storage["type"] not in FUSABLE_VALUES:
+            return False, (f"separate: only the integer records of 8- and 16-bit values fuse ({plan.cl_type} of "
+                           f"{storage['type']})")
         if not self.device.endian_little:
             return False, "separate: fused records are unpacked little-endian"
         if self.fused_records is not None:
-            return bool(self.fused_records), f"{'fused' if self.fused_records else 'separate'}: asked for"
+            asked = (self.fused_records if isinstance(self.fused_records, bool)
+                     else plan.cl_type in self.fused_records)
+            return asked, f"{'fused' if asked else 'separate'}: asked for"
         return preferred_records(self.device, plan.cl_type)
 
     def dense_inputs(self, volume: Volume, table: np.ndarray) -> DenseInputs:
