@@ -12,11 +12,12 @@ and ``make compare`` (:mod:`.compare_cli`).  Per volume, in one process:
 3. ``rounds`` rounds of (VTK, VTK, Volray FAST, Volray FAST, Volray AUTO): the
    two contenders of the target alternate, so drift on a shared machine falls on
    both alike, and each side's first render after the other's is a *switch*
-   render, kept apart: FAST right after VTK once took 1.5x as long as AUTO (the
-   same kernel) right after FAST, so timing only one side's first render would
-   charge the switch to it alone.  The ratio divides the renders that follow a
-   render of their own side (both warm); the switch renders' medians and their
-   own ratio are reported beside it.
+   render, kept apart: FAST right after VTK once took 1.5x as long as AUTO right
+   after FAST, and were that a switch cost, timing only one side's first render
+   would charge it to that side alone (on the Xeon of 2026-12-20 neither side
+   paid one, 0.87 to 1.04; the gap was AUTO's 4^3 bricks).  The ratio divides the
+   renders that follow a render of their own side (both warm); the switch
+   renders' medians and their own ratio are reported beside it.
 
 Times are medians.  Volray's time is the OpenCL kernel time
 (``RenderResult.kernel_s``, profiling events: uploads and builds excluded);
