@@ -320,6 +320,17 @@ def test_fused_records_render_the_separate_records_image(device, case, lanes):
             assert fused.counters == separate.counters, variant
 
 
+def test_8_bit_records_stay_separate_where_the_widened_ones_would_not_fit(device):
+    """20^3 voxels: uint records take 32000 bytes and fit a 48000-byte buffer, short4 ones (64000) do not."""
+    volume = FUSABLE["uint8 (packed uint records when separate)"]
+    tight = Renderer(device, compact_storage=True, fused_records=True, max_alloc_bytes=48000)
+    result = tight.render(volume, TF, CAMERAS["oblique"](volume), S, "FAST")
+    gradient = result.storage["gradient"]
+    assert (gradient["type"], gradient["fused"], gradient["separate_type"]) == ("uint", False, "uint")
+    assert "would not fit" in gradient["records"] and "not fused" in gradient["reason"]
+    assert "-DGRADIENT_FUSED=0" in result.build_options
+
+
 def _measured_records(device, rule: dict) -> dict:
     """A measurement file whose entry for ``device``'s driver holds the records ``rule``."""
     times = {kind: {"separate": 0.25, "fused": 0.20, "volumes": ["abdomen_ct"]} for kind in rule}

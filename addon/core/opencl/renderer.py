@@ -536,6 +536,8 @@ class Renderer:
         if fuse:
             plan = plan_gradient(storage, int(volume.data.size), self.max_alloc_bytes,
                                  int(self.device.global_mem_size), fuse=True)
+            if not plan.fused:  # widened, an 8-bit volume's records would not fit: its plan says so
+                records = f"separate, though {records}: the fused records would not fit"
         buf, seconds = None, 0.0
         if plan.cl_type is not None:
             try:
