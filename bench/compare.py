@@ -15,7 +15,8 @@ and ``make compare`` (:mod:`.compare_cli`).  Per volume, in one process:
    render, kept apart: FAST right after VTK once took 1.5x as long as AUTO right
    after FAST, and were that a switch cost, timing only one side's first render
    would charge it to that side alone (on the Xeon of 2026-12-20 neither side
-   paid one, 0.87 to 1.04; the gap was AUTO's 4^3 bricks).  The ratio divides the
+   paid one on three CTs, 0.87 to 1.04, the gap being AUTO's 4^3 bricks, but
+   FAST did on the quickest bench volumes, x1.80 on the metal plate).  The ratio divides the
    renders that follow a render of their own side (both warm); the switch
    renders' medians and their own ratio are reported beside it.
 
