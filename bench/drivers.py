@@ -250,7 +250,7 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols,
                     gradient = first[True].storage.get("gradient") or {}
                     row = {"volume": bv.name, "variant": variant, "platform": name, "lanes": lanes_for[name],
                            "packet_rows": rows_for.get(name, 1), "compact_type": first[True].storage["type"],
-                           "gradient_type": gradient.get("separate_type", gradient.get("type")),
+                           "gradient_type": gradient.get("separate_type"),
                            "compact_fused": bool(gradient.get("fused")),
                            "compact_s": statistics.median(times[True]), "float_s": statistics.median(times[False]),
                            "compact_times": times[True], "float_times": times[False],

@@ -47,11 +47,15 @@ def compare_table(rows: list[dict]) -> str:
 
 def switch_table(rows: list[dict]) -> str:
     """Each side's first render after the other's (the switch renders), beside the timed ones that follow them."""
-    body = [[r["volume"], _f(r["switch"]["vtk_s"], 4), _f(r["vtk_s"], 4),
-             _f(r["switch"]["vtk_s"] / r["vtk_s"], 2), r["switch"]["volray_variant"], _f(r["switch"]["volray_s"], 4),
-             _f(r["variants"][r["switch"]["volray_variant"]]["kernel_s"], 4),
-             _f(r["switch"]["volray_s"] / r["variants"][r["switch"]["volray_variant"]]["kernel_s"], 2),
-             _f(r["switch"]["ratio"], 2)] for r in rows if r.get("switch")]
+    body = []
+    for r in rows:
+        if not r.get("switch"):
+            continue
+        sw = r["switch"]
+        warm = r["variants"][sw["volray_variant"]]["kernel_s"]
+        body.append([r["volume"], _f(sw["vtk_s"], 4), _f(r["vtk_s"], 4), _f(sw["vtk_s"] / r["vtk_s"], 2),
+                     sw["volray_variant"], _f(sw["volray_s"], 4), _f(warm, 4), _f(sw["volray_s"] / warm, 2),
+                     _f(sw["ratio"], 2)])
     return _table(["volume", "VTK after Volray s", "VTK after VTK s", "VTK switch / warm", "Volray variant",
                    "after VTK s", "after itself s", "Volray switch / warm", "VTK / Volray, both after a switch"],
                   body) if body else ""

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -94,12 +94,11 @@ def plan_gradient(storage: dict, voxels: int, limit_bytes: int, global_mem_bytes
     if fuse and storage["type"] in FUSABLE_VALUES:
         fused = _plan(storage, voxels, limit_bytes, global_mem_bytes, widen=True)
         if fused.cl_type == "short4":
-            return GradientPlan("short4", True, fused.nbytes, fused.reason + "; fused: each record also holds its "
-                                "voxel's value, which the samples read", True)
+            return replace(fused, fused=True, reason=fused.reason + "; fused: each record also holds its voxel's "
+                           "value, which the samples read")
         separate = _plan(storage, voxels, limit_bytes, global_mem_bytes)
         if fused.cl_type is None and separate.cl_type is not None:  # widened, the records would not fit
-            return GradientPlan(separate.cl_type, separate.raw, separate.nbytes,
-                                f"{separate.reason}; not fused: {fused.reason.split(':', 1)[0]}")
+            return replace(separate, reason=f"{separate.reason}; not fused: {fused.reason.split(':', 1)[0]}")
         return separate
     return _plan(storage, voxels, limit_bytes, global_mem_bytes)
 
