@@ -1,20 +1,27 @@
-"""Part ``drivers``: every variant on every CPU OpenCL driver found, at 1 and 8 rays per work-item.
+"""Part ``drivers``: every variant on every CPU OpenCL driver found, at 1, 8 and 16 rays per work-item.
 
 Two CPU drivers install from PyPI: PoCL (``pocl-binary-distribution``) and Intel's CPU runtime
 (``requirements-intel.txt``, made visible by :mod:`addon.core.opencl.intel_cpu`).  Their compilers
 differ: Intel's vectorises one ray per work-item across work-items, PoCL needs the 8-ray packets of
-``kernels/lanes.h`` to fill the vector lanes.  This part renders BVR ... AUTO on the real CTs at
-each driver and lane count, the drivers alternating within each round so that a load change on
-the shared machine hits both, and keeps the median of the kernel times.
+``kernels/lanes.h`` to fill the vector lanes (8 floats: one AVX register; 16: one AVX-512
+register).  This part renders BVR ... AUTO on the real CTs at each driver and lane count (compact
+storage, the gradient records each driver's committed choice gives), the drivers alternating within
+each round so that a load change on the shared machine hits both, and
+keeps the median of the kernel times.  A lane count of :data:`PROBED_LANES` is first rendered in a
+child process (:mod:`.lanes_probe`), and a driver that does not survive it is measured without it,
+with the reason in the notes and in ``probes``; PoCL, which once crashed at 16, is not measured
+there at all (:data:`UNMEASURED_LANES`).
 
 :func:`choose` turns the table into the defaults the core follows (``cpu_drivers.json`` beside
 ``addon/core/opencl/devices.py``): per driver the lanes with the lowest geometric mean of kernel
 times, and the drivers ordered by that mean; the standing defaults (PoCL, 8 lanes) stay unless
-beaten by :data:`MARGIN`.  The geometric mean weighs every (volume, variant) alike, so BVR's
-seconds do not drown FAST's tenths.
+beaten by :data:`MARGIN` (another lane count: :data:`LANES_MARGIN`).  Each lane count renders at
+its squarest packet (:func:`square_rows`: 4 x 2 at 8, 4 x 4 at 16).  The geometric mean weighs
+every (volume, variant) alike, so BVR's seconds do not drown FAST's tenths.
 
 Then, per driver at its chosen lanes, every variant renders each volume with packets of one, two
-and four rows of pixels (8 x 1, 4 x 2, 2 x 4 at 8 lanes), rotating render by render;
+and four rows of pixels (8 x 1, 4 x 2, 2 x 4 at 8 lanes; 16 x 1, 8 x 2, 4 x 4 at 16), rotating
+render by render;
 :func:`choose_packet` keeps the shape with the lowest geometric mean of kernel times where it beats
 one row by :data:`PACKET_MARGIN`, and the renderer follows it
 (:func:`addon.core.opencl.devices.preferred_packet`).  Every shape casts the same rays, so the
@@ -41,6 +48,8 @@ from __future__ import annotations
 import json
 import math
 import statistics
+import subprocess
+import sys
 from pathlib import Path
 
 from addon.core.camera import Camera
@@ -51,8 +60,21 @@ from .config import Plan
 from .machine import header
 from .volumes import table_volumes
 
-#: Rays per work-item measured: the GPU-style build and the CPU packets.
-LANES: tuple[int, ...] = (1, 8)
+#: Rays per work-item measured: the GPU-style build and the CPU packets (AVX, AVX-512).
+LANES: tuple[int, ...] = (1, 8, 16)
+
+#: Lane counts rendered in a child process before they are measured (see :func:`probe_lanes`).
+PROBED_LANES: tuple[int, ...] = (16,)
+
+#: Lane counts not measured on a driver, so never chosen for it.  PoCL 3.0 crashed the process at 16
+#: lanes on an AMD EPYC (AVX2), and on the Intel Xeon (AVX-512) ran FAST x0.70 as fast at 16 as at 8
+#: (paired renders, 15 rounds, the abdomen-like sample), yet a drivers run there with three repeats
+#: chose 16 for it on noise.  ``cpu_drivers.json`` is shared by every machine that installs the
+#: project, so a 16 chosen on one would crash PoCL on the others.
+UNMEASURED_LANES: dict[str, tuple[int, ...]] = {"Portable Computing Language": (16,)}
+
+#: Seconds a probe may take (it builds every variant twice, dense and sparse) before it counts as failed.
+PROBE_TIMEOUT_S = 900
 
 #: The volumes of the full run (the thesis's Engine Block and Abdomen).
 VOLUMES: tuple[str, ...] = ("engine_ct", "abdomen_ct")
@@ -91,7 +113,15 @@ PACKET_ROWS: tuple[int, ...] = (1, 2, 4)
 #: each on the AMD EPYC (PoCL) put 4 x 2 at x1.025 and x1.046 over 8 x 1, and 2 x 4 at x1.041 and x1.052.
 PACKET_MARGIN = 1.02
 
-#: The standing defaults, kept unless a measurement beats them by :data:`MARGIN`.
+#: How much faster (geometric mean of FAST and AUTO over the volumes) another lane count must be to
+#: replace the standing 8.  Smaller than :data:`MARGIN`, like :data:`PACKET_MARGIN`: every lane count
+#: casts the same rays (the tests compare images and counters), so a wrong pick costs only time, and
+#: a mean over four cases moves less than one case does.  Alternating runs of FAST and AUTO on the
+#: Intel Xeon (Intel's driver, 16 lanes at 4 x 4 against 8 at 2 x 4, 512^2) put 16 at x1.03 (engine
+#: CT), x1.12 to x1.13 (abdomen CT) and x1.14 to x1.17 (the abdomen-like sample).
+LANES_MARGIN = 1.05
+
+#: The standing defaults, kept unless a measurement beats them by :data:`MARGIN` (lanes: :data:`LANES_MARGIN`).
 STANDING_DRIVER = "Portable Computing Language"
 STANDING_LANES = 8
 
@@ -118,6 +148,45 @@ def cpu_devices() -> list[tuple[str, object]]:
         if cpus:
             found.append((platform.name.strip(), cpus[0]))
     return found
+
+
+def square_rows(lanes: int) -> int:
+    """Rows of the squarest packet of ``lanes`` pixels, no taller than wide (8: 4 x 2, 16: 4 x 4)."""
+    rows = 1
+    while lanes % (rows * 2) == 0 and (rows * 2) ** 2 <= lanes:
+        rows *= 2
+    return rows
+
+
+def probe_lanes(platform: str, lanes: int, run=subprocess.run) -> str | None:
+    """Render every variant at ``lanes`` on ``platform`` in a child process (:mod:`.lanes_probe`).
+
+    Parameters
+    ----------
+    platform : str
+        The OpenCL platform's name, as :func:`cpu_devices` lists it.
+    lanes : int
+        Rays per work-item.
+    run : callable
+        :func:`subprocess.run` (tests pass a stand-in).
+
+    Returns
+    -------
+    str or None
+        ``None`` when the child rendered everything; else why not (its exit status or signal and
+        its last line on stderr), for the notes.
+    """
+    root = Path(__file__).resolve().parents[1]
+    try:
+        done = run([sys.executable, "-m", "bench.lanes_probe", platform, str(lanes)], cwd=root,
+                   capture_output=True, text=True, timeout=PROBE_TIMEOUT_S, check=False)
+    except subprocess.TimeoutExpired:
+        return f"the probe did not finish in {PROBE_TIMEOUT_S} s"
+    if done.returncode == 0:
+        return None
+    last = (done.stderr or "").strip().splitlines()[-1:] or ["no message"]
+    how = f"killed by signal {-done.returncode}" if done.returncode < 0 else f"exit status {done.returncode}"
+    return f"the probe ({sys.executable} -m bench.lanes_probe) was {how}: {last[0]}"
 
 
 def drivers(plan: Plan, out: Path, device) -> dict:
@@ -155,16 +224,39 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     repeats = 1 if plan.quick else plan.repeats_real
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     platforms = [name for name, _ in found]
-    # compact storage and separate records as asked: the lanes and drivers are compared on one storage,
-    # whatever the rules say
-    renderers = {(name, lanes): Renderer(dev, lanes=lanes, compact_storage=True, fused_records=False)
-                 for name, dev in found for lanes in LANES}
+    probes: dict[str, dict[str, str]] = {}
+    for name, _dev in found:
+        for lanes in UNMEASURED_LANES.get(name, ()):
+            notes.append(f"{name}: {lanes} lanes not measured (bench.drivers.UNMEASURED_LANES: it crashed there once, "
+                         "and the choice file is shared by every machine)")
+        for lanes in PROBED_LANES:
+            if lanes in UNMEASURED_LANES.get(name, ()):
+                probes.setdefault(name, {})[str(lanes)] = "not measured on this driver"
+                continue
+            why = probe_lanes(name, lanes)
+            probes.setdefault(name, {})[str(lanes)] = why or "rendered every variant"
+            if why:
+                notes.append(f"{name}: {lanes} lanes left out: {why}")
+                _log(f"  drivers: {name} at {lanes} lanes left out: {why}")
+    runs = {(name, lanes) for name, _dev in found for lanes in LANES
+            if lanes not in UNMEASURED_LANES.get(name, ())
+            and (lanes not in PROBED_LANES or probes[name][str(lanes)] == "rendered every variant")}
+    # Compact storage as asked, so the drivers are compared on one storage whatever the rules say, and
+    # the gradient records the driver renders with (the committed choice, fused or separate per type):
+    # lanes are measured on the work users render.  A first run with separate records everywhere put
+    # Intel's 16 lanes at x0.85 on the engine CT's FAST, where its fused records (the default there)
+    # measured x1.03.  Every lane count renders at its squarest packet (square_rows), not at the shape a
+    # committed measurement chose for one of them: the shape is measured next, at the lanes chosen here.
+    renderers = {(name, lanes): Renderer(dev, lanes=lanes, compact_storage=True, packet_rows=square_rows(lanes))
+                 for name, dev in found for lanes in LANES if (name, lanes) in runs}
     rows = []
     for bv in vols:
         tf, cam = preset_for(bv.volume), Camera.orbit_volume(bv.volume)
         for variant in CHOICES:
             for lanes in LANES:
-                keys = [(name, lanes) for name in platforms]
+                keys = [(name, lanes) for name in platforms if (name, lanes) in runs]
+                if not keys:
+                    continue
                 images, errors, results = {}, {}, {}
                 for key in keys:  # warm-up: builds the program, uploads the volume and the tables
                     try:
@@ -190,6 +282,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                                  "compared_with": next(k[0] for k in keys if k in images),
                                  "samples_taken": res.counters["samples_taken"], "layout": res.layout,
                                  "storage": res.storage["type"],
+                                 "fused": bool((res.storage.get("gradient") or {}).get("fused")),
                                  "auto_variant": (res.auto or {}).get("variant") if variant == "AUTO" else None})
                 _log(f"  drivers: {bv.name} {variant:4} {lanes} lane(s): " + ", ".join(
                     f"{k[0]} {statistics.median(times[k]):.4f} s" for k in keys if k in times))
@@ -212,7 +305,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                             "transfer_function": "preset_for",
                             "timing": "median kernel time from OpenCL profiling events, after one warm-up render; "
                                       "the drivers alternate which goes first in each round"},
-               "intel_runtime": intel_cpu.STATUS.to_dict(), "notes": notes}
+               "intel_runtime": intel_cpu.STATUS.to_dict(), "probes": probes, "notes": notes}
     results["storage_rows"] = storage_rows
     results["records_rows"] = records_rows
     results["packet_rows"] = packet_rows
@@ -467,7 +560,7 @@ def choose(results: dict) -> dict:
         geo = {n: _geomean([by_case[c][(platform, n)] for c in cases]) for n in lanes_list}
         fast = {n: by_case[(quoted, "FAST")][(platform, n)] for n in lanes_list if (quoted, "FAST") in cases}
         best = min(lanes_list, key=lambda n: geo[n])
-        if STANDING_LANES in geo and geo[STANDING_LANES] < MARGIN * geo[best]:
+        if STANDING_LANES in geo and geo[STANDING_LANES] < LANES_MARGIN * geo[best]:
             best = STANDING_LANES  # not clearly beaten
         drivers[platform] = {"lanes": best, "geomean_s": {str(n): geo[n] for n in lanes_list},
                              "fast_s": {str(n): fast[n] for n in fast}}
@@ -482,7 +575,8 @@ def choose(results: dict) -> dict:
         d = drivers[p]
         reasons.append(f"{p}: {d['lanes']} lane{'s' if d['lanes'] > 1 else ''} (geometric mean of "
                        f"{'/'.join(CHOSEN_FOR)} over {len(cases)} cases: " + ", ".join(
-            f"{n} lane(s) {t:.3f} s" for n, t in d["geomean_s"].items()) + ")")
+            f"{n} lane(s) {t:.3f} s" for n, t in d["geomean_s"].items())
+                       + f"; another count than {STANDING_LANES} needs x{LANES_MARGIN:.2f})")
     if len(order) > 1:
         a, b = at_best[order[0]], at_best[order[1]]
         lead = (f"x{b / a:.2f} faster than {order[1]}" if a <= b else
@@ -513,7 +607,7 @@ def choose(results: dict) -> dict:
                                f"{lanes // int(n)}x{n} {t:.3f} s" for n, t in geo.items())
                            + f"; another shape than one row needs x{PACKET_MARGIN:.2f})")
     return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
-            "storage_margin": STORAGE_MARGIN, "records_margin": RECORDS_MARGIN, "packet_margin": PACKET_MARGIN,
+            "lanes_margin": LANES_MARGIN, "storage_margin": STORAGE_MARGIN, "records_margin": RECORDS_MARGIN, "packet_margin": PACKET_MARGIN,
             "reasons": reasons}
 
 
@@ -524,7 +618,8 @@ def choice_file(results: dict, host: dict) -> dict:
             "date": host.get("date"), "settings": (f"{', '.join(results['volumes'])} at {s['width']}x{s['height']}, step "
                                                     f"{s['step']}, {', '.join(results['variants'])}, median of "
                                                     f"{s['repeats']}"),
-            **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "storage_margin",
+            **{k: results["choice"][k] for k in ("drivers", "order", "cases", "quoted_volume", "margin", "lanes_margin",
+                                                 "storage_margin",
                                                  "records_margin", "packet_margin", "reasons") if k in results["choice"]}}
 
 
@@ -561,7 +656,9 @@ def drivers_md(results: dict) -> str:
     extra = ["Drivers: " + "; ".join(f"{d['platform']} {d['driver']} ({d['version']})" for d in devices),
              *results.get("notes", [])]
     host = results.get("host", {})
-    parts = [header("CPU OpenCL drivers: kernel seconds at 1 and 8 rays per work-item", host,
+    counts = sorted({n for _p, n in combos}) or list(LANES)
+    shown = ", ".join(map(str, counts[:-1])) + f" and {counts[-1]}" if len(counts) > 1 else str(counts[0])
+    parts = [header(f"CPU OpenCL drivers: kernel seconds at {shown} rays per work-item", host,
                     devices[0] if devices else None, settings, extra), ""]
     head = ["volume", "variant"] + [f"{_short(p)} {n} lane{'s' if n > 1 else ''} s" for p, n in combos] + ["max abs diff"]
     table = {}

@@ -53,7 +53,12 @@ __kernel void render(KERNEL_ARGS)
         if (!waiting && !going) break;
         if (waiting >= DELAY_LANES || !going) {
             if (held) {
-                Weight w = keep_weight(shade_packet(G, P, x, y, z, hc, &k), held);
+                /* The ray cast again here, where it shades: Intel's CPU compiler (2026.2) handed
+                 * shade_packet a wrong headlight from the k cast before the loop (the image differed
+                 * from RBDV's by 0.066 in an eighth of the pixels, alpha and sample counts equal), and a
+                 * copy of k did not help; casting is a pure function of the pixel, so kk is k. */
+                Packet kk = cast_packet(P, VR_MIN(gx, P->rect.x - 1), VR_MIN(gy, P->rect.y - 1));
+                Weight w = keep_weight(shade_packet(G, P, x, y, z, hc, &kk), held);
                 shaded += COUNT(held);
                 composite_packet(&acc, w, hc.tau, held);
                 i = i + 1;

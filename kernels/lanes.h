@@ -35,8 +35,17 @@ typedef float8 vf;
 typedef int8 vi;
 #define TO_VI(x) __builtin_convertvector((x), int8)
 #define TO_VF(x) __builtin_convertvector((x), float8)
+#elif LANES == 16
+/* One AVX-512 register of floats.  On a Xeon with AVX-512, Intel's CPU runtime ran BVR, RBDV,
+ * FAST and AUTO x1.03 to x1.27 faster at 16 (4 x 4 pixels) than at 8 (2 x 4), DELAY x0.90 to x1.04;
+ * PoCL ran FAST x0.70 as fast there, and once crashed at 16 on an AVX2 EPYC.  So 16 is used only
+ * where bench/drivers.py measured it faster, after rendering it in a child process. */
+typedef float16 vf;
+typedef int16 vi;
+#define TO_VI(x) __builtin_convertvector((x), int16)
+#define TO_VF(x) __builtin_convertvector((x), float16)
 #else
-#error "LANES must be 1, 4 or 8 (16 crashed PoCL 3.0 at run time)"
+#error "LANES must be 1, 4, 8 or 16"
 #endif
 
 /* A packet's pixels: PACKET_COLS x PACKET_ROWS of the rect, lane l at column l % PACKET_COLS and
@@ -62,7 +71,10 @@ typedef union { vi v; int a[LANES]; } uvi;
  * through the stack instead, where the wide load waits for the narrow stores to retire (no store
  * forwarding): classify_packet went 5% faster on PoCL this way (Zen, AVX2).  Where a compiler
  * already turns the union's lane loads into inserts (gather) it changes nothing. */
-#if LANES == 8
+#if LANES == 16
+#define LANE_VECTOR(T, f) ((T)(f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7), \
+                           f(8), f(9), f(10), f(11), f(12), f(13), f(14), f(15)))
+#elif LANES == 8
 #define LANE_VECTOR(T, f) ((T)(f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7)))
 #elif LANES == 4
 #define LANE_VECTOR(T, f) ((T)(f(0), f(1), f(2), f(3)))

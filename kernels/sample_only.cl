@@ -8,7 +8,7 @@
  * second is reported as a fraction of it.
  *
  * -DLANES=1 (default): one ray per work-item, sample_at() of volray.h.
- * -DLANES=4|8: LANES neighbouring rays per work-item in vector registers (-DPACKET_ROWS rows),
+ * -DLANES=4|8|16: LANES neighbouring rays per work-item in vector registers (-DPACKET_ROWS rows),
  * sample_packet() of lanes.h, as the parallel variants march them.
  *
  * The samples are summed and written out so the compiler cannot drop the

@@ -10,7 +10,7 @@
  *   -DVOXEL_WINDOWED=0|1                1: integer values outside the value range (clamp each voxel)
  *   -DLUT_SIZE=1024                     entries of the (r, g, b, tau) table
  *   -DTVS_TEST_VALUE=0|1                1: the thesis's literal `sample > 0` test
- *   -DLANES=1|4|8                       rays per work-item (lanes.h)
+ *   -DLANES=1|4|8|16                    rays per work-item (lanes.h)
  *   -DPACKET_ROWS=1|2|4                 rows of pixels a packet covers, LANES / PACKET_ROWS each (lanes.h)
  *   -DLAYOUT_SPARSE=0|1                 0: one dense box (dense.h); 1: brick atlas and index (sparse.h)
  *   -DGRADIENT_VOLUME=0|1               1: shading reads a precomputed gradient volume (dense.h), 0: six reads

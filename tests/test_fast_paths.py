@@ -38,9 +38,10 @@ def device():
 
 @pytest.fixture(scope="module")
 def renderers(device) -> dict[str, Renderer]:
-    # compact storage as asked: each case below names the gradient storage it exercises
-    return {"volume": Renderer(device, compact_storage=True),
-            "six": Renderer(device, gradient_volume=False, compact_storage=True)}
+    # compact storage and separate records as asked, whatever cpu_drivers.json chose: each case below
+    # names the gradient storage it exercises (fused records have tests of their own)
+    return {"volume": Renderer(device, compact_storage=True, fused_records=False),
+            "six": Renderer(device, gradient_volume=False, compact_storage=True, fused_records=False)}
 
 
 def noise(dtype, lo: float, hi: float, n: int = 20, value_range=None, nan: bool = False) -> Volume:
@@ -536,3 +537,102 @@ def test_pocl_gets_a_work_group_shape_of_its_own(device):
     assert Renderer(device, local_size=(4, 2)).local_size == (4, 2)  # asked for: kept
     assert Renderer(device, sequential=True).local_size == (1, 1)
     assert default_local_size(device) in (POCL_LOCAL_SIZE, None)
+
+
+#: A child process renders 16-lane packets (one AVX-512 register) against 8-lane ones: PoCL 3.0 once
+#: crashed at 16 on an AVX2 EPYC, and a crash must not take the test session with it.
+_SIXTEEN_LANES = """
+import json
+import numpy as np
+from addon.core import phantoms
+from addon.core.camera import Camera
+from addon.core.opencl.devices import choose_device
+from addon.core.opencl.renderer import Renderer
+from addon.core.settings import RenderSettings
+from addon.core.transfer import preset_for
+from tests.volumes import TF, shell
+
+device = choose_device().device
+volume = shell(32)
+camera = Camera.orbit_volume(volume, 40.0, 25.0)
+base = Renderer(device, lanes=8, packet_rows=2)
+shapes = {rows: Renderer(device, lanes=16, packet_rows=rows) for rows in (1, 4)}
+out = {"info": {rows: r.info["packet"] for rows, r in shapes.items()}, "cases": []}
+# every variant at 4 x 4 on the dense layout; BVR and FAST also at 16 x 1 and on the sparse layout
+# (each case is a build of its own, which takes seconds on PoCL)
+cases = [("dense", v, 4) for v in ("BVR", "ERT", "ESS", "TVS", "RBDV", "DELAY", "FAST")]
+cases += [(layout, v, rows) for layout, rows in (("dense", 1), ("sparse", 4)) for v in ("BVR", "FAST")]
+for layout, variant, rows in cases:
+    settings = RenderSettings(width=37, height=29, step=0.5, layout=layout)
+    a = base.render(volume, TF, camera, settings, variant)
+    b = shapes[rows].render(volume, TF, camera, settings, variant)
+    keys = ("samples_taken", "samples_shaded", "bricks_skipped", "rays_terminated")
+    out["cases"].append({"case": [layout, variant, rows], "diff": float(np.abs(a.image - b.image).max()),
+                         "counters": [[a.counters[k], b.counters[k]] for k in keys],
+                         "lanes16": "-DLANES=16" in b.build_options})
+# 16-bit values in fused records: each lane's eight corner records are loaded into the Grid
+ct = phantoms.abdomen_like(24)
+tf, cam = preset_for(ct), Camera.orbit_volume(ct)
+fused = [Renderer(device, lanes=n, packet_rows=rows, fused_records=True) for n, rows in ((8, 2), (16, 4))]
+settings = RenderSettings(width=37, height=29, step=0.5)
+for variant in ("BVR", "FAST"):
+    a, b = (r.render(ct, tf, cam, settings, variant) for r in fused)
+    assert a.storage["gradient"]["fused"] and b.storage["gradient"]["fused"]
+    out["cases"].append({"case": ["fused", variant, 4], "diff": float(np.abs(a.image - b.image).max()),
+                         "counters": [[a.counters[k], b.counters[k]] for k in keys],
+                         "lanes16": "-DLANES=16" in b.build_options})
+print(json.dumps(out))
+"""
+
+
+def test_sixteen_lanes_cast_the_same_rays_as_eight():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", _SIXTEEN_LANES], cwd=root, capture_output=True, text=True,
+                          timeout=900, check=False)
+    if done.returncode < 0:  # the driver crashed: the renderer uses 16 only where bench/drivers.py probed it
+        pytest.skip(f"the OpenCL driver crashed at 16 lanes here (signal {-done.returncode}); bench/drivers.py "
+                    "probes 16 in a child process and leaves it out where it does not survive")
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["info"] == {"1": [16, 1], "4": [4, 4]}
+    assert len(out["cases"]) == 7 + 4 + 2
+    for case in out["cases"]:
+        assert case["lanes16"], case["case"]
+        assert case["diff"] <= 1e-6, case  # measured: 0
+        assert all(a == b for a, b in case["counters"]), case
+
+
+def test_a_packet_holds_one_of_the_lane_counts_the_kernels_build(device):
+    with pytest.raises(SettingsError, match="lanes 3"):
+        Renderer(device, lanes=3)
+
+
+def test_the_lanes_stage_renders_each_count_at_its_squarest_packet():
+    from bench.drivers import LANES, square_rows
+
+    assert {n: square_rows(n) for n in (1, 4, 8, 16)} == {1: 1, 4: 2, 8: 2, 16: 4}
+    assert 16 in LANES and all(n % square_rows(n) == 0 for n in LANES)
+
+
+def test_a_lane_count_whose_probe_dies_is_reported_with_its_signal():
+    import subprocess
+
+    from bench.drivers import probe_lanes
+
+    def run(returncode: int, stderr: str = ""):
+        return lambda cmd, **kw: subprocess.CompletedProcess(cmd, returncode, "", stderr)
+
+    assert probe_lanes("Portable Computing Language", 16, run=run(0)) is None
+    assert "killed by signal 11" in probe_lanes("Portable Computing Language", 16, run=run(-11))
+    why = probe_lanes("X", 16, run=run(2, "noise\nFAST (dense) at 16 lanes: a non-finite pixel\n"))
+    assert "exit status 2" in why and why.endswith("a non-finite pixel")
+
+    def hang(cmd, **kw):
+        raise subprocess.TimeoutExpired(cmd, kw["timeout"])
+
+    assert "did not finish" in probe_lanes("X", 16, run=hang)

@@ -153,11 +153,12 @@ def test_the_default_cpu_is_the_driver_measured_fastest():
 
 def test_the_committed_measurement_is_readable():
     from addon.core.opencl.devices import MEASURED_PATH, measured_cpu_drivers
+    from addon.core.opencl.renderer import LANE_COUNTS
 
     if not MEASURED_PATH.exists():
         pytest.skip("no cpu_drivers.json committed")
     data = measured_cpu_drivers()
-    assert data["order"] and all(d["lanes"] in (1, 8) for d in data["drivers"].values())
+    assert data["order"] and all(d["lanes"] in LANE_COUNTS for d in data["drivers"].values())
 
 
 # ------------------------------------------------------------------ the real runtime (.venv-bench)
@@ -201,8 +202,10 @@ def test_every_variant_renders_the_same_on_intel_and_pocl(phantom):
     tf, cam = preset_for(volume), Camera.orbit_volume(volume)
     assert set(SOURCES) | {"AUTO"} == set(CHOICES)
     worst = {}
-    for lanes in (1, 8):
-        on_intel, on_pocl = Renderer(intel, lanes=lanes), Renderer(pocl, lanes=lanes)
+    # 16 lanes (one AVX-512 register) on Intel against PoCL's 8: PoCL itself is not run at 16 here (it
+    # once crashed there; tests/test_fast_paths.py compares 16 with 8 in a child process)
+    for lanes, pocl_lanes in ((1, 1), (8, 8), (16, 8)):
+        on_intel, on_pocl = Renderer(intel, lanes=lanes), Renderer(pocl, lanes=pocl_lanes)
         for layout in ("dense", "sparse"):
             settings = RenderSettings(width=48, height=40, step=0.5, layout=layout)
             for variant in CHOICES:
@@ -253,3 +256,21 @@ def test_the_choice_follows_the_medians_beyond_the_noise_margin():
         {"volume": "engine_ct", "variant": "BVR", "platform": intel, "lanes": 8, "kernel_s": 1e-3},
         {"volume": "engine_ct", "variant": "BVR", "platform": pocl, "lanes": 8, "kernel_s": 9.0}]
     assert choose({"rows": slow_bvr})["order"][0] == pocl
+
+
+def test_another_lane_count_replaces_eight_only_beyond_the_lanes_margin():
+    from bench.drivers import LANES_MARGIN, UNMEASURED_LANES, choose
+
+    intel = "Intel(R) OpenCL"
+
+    def rows(t8: float, t16: float) -> list[dict]:
+        return [{"volume": v, "variant": var, "platform": intel, "lanes": n, "kernel_s": t * scale}
+                for n, t in ((1, 0.9), (8, t8), (16, t16)) for v, scale in (("engine_ct", 1.0), ("abdomen_ct", 3.0))
+                for var in ("FAST", "AUTO")]
+
+    won = choose({"rows": rows(0.5, 0.5 / (LANES_MARGIN + 0.02))})
+    assert won["drivers"][intel]["lanes"] == 16 and won["lanes_margin"] == LANES_MARGIN
+    assert f"needs x{LANES_MARGIN:.2f}" in won["reasons"][0]
+    assert choose({"rows": rows(0.5, 0.5 / (LANES_MARGIN - 0.02))})["drivers"][intel]["lanes"] == 8  # within the noise
+    # PoCL's 16 (it crashed once) is never measured, so never chosen, whatever another machine measured
+    assert 16 in UNMEASURED_LANES["Portable Computing Language"]

@@ -61,6 +61,9 @@ MAX_SLOTS = (2**31 - 1) // STORED_VOXELS
 #: dense layout, 4^3 bricks of 8^3 voxels (32^3 voxels), like OSPRay's and pbrt-v4's coarse grids.
 MACROCELL_LOG2 = 2
 
+#: Rays per work-item that ``kernels/lanes.h`` builds: one, or a vector register of them (16: AVX-512).
+LANE_COUNTS = (1, 4, 8, 16)
+
 #: Kernel file of each variant.
 SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "DELAY": "delay.cl",
            "FAST": "fast.cl"}
@@ -309,7 +312,8 @@ class Renderer:
         of the same gradient type (:func:`~.devices.preferred_storage`): compact unless float32 was
         measured faster and fits; sparse volumes stay compact.
     lanes : int, optional
-        Rays per work-item (1, 4 or 8); default :func:`default_lanes`, and 1 when sequential.
+        Rays per work-item, one of :data:`LANE_COUNTS`; default :func:`default_lanes`, and 1 when
+        sequential.
     max_alloc_bytes : int, optional
         Largest device buffer to allocate; default the device's ``CL_DEVICE_MAX_MEM_ALLOC_SIZE``
         (tests lower it to see the refusal).
@@ -354,6 +358,8 @@ class Renderer:
         # The sequential baseline marches one ray per work-item; the parallel
         # build packs LANES rays into the CPU's (or a GPU warp's) vector lanes.
         self.lanes = 1 if sequential else (lanes or default_lanes(device))
+        if self.lanes not in LANE_COUNTS:
+            raise SettingsError(f"lanes {self.lanes}: a packet holds one of {', '.join(map(str, LANE_COUNTS))} rays")
         packet = preferred_packet(device, self.lanes)
         if packet_rows and self.lanes > 1 and packet_rows != packet.rows:
             packet = PacketChoice(packet_rows, f"{self.lanes // packet_rows}x{packet_rows} as asked (the measured "
