@@ -6,6 +6,7 @@
 #   make test-all   make test, then the same suite on .venv313 (what CI runs, via .ci/run)
 #   make extension  download the bundled wheels and build dist/volray-<version>-<platform>.zip
 #   make test-heavy the tests marked heavy (docs/robustness.md)
+#   make test-intel tests/test_intel_cpu.py in .venv-bench, which has Intel's CPU OpenCL runtime (not in CI)
 #   make test-blender  the zip installed in a real Blender binary (Debian's 4.3.2 in a chroot, tools/real_blender.sh):
 #                   the engine from the command line, the Rendered viewport under Xvfb; pictures in out/test-blender
 #   make bench      the benchmark suite into docs/results/ (.venv-bench: VTK, matplotlib; docs/benchmarks.md)
@@ -27,7 +28,7 @@ PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
 
 REQS_COMMON := requirements-extension.txt requirements-dev.txt
 
-.PHONY: setup setup-313 test test-313 test-all test-heavy test-blender screenshots lint demo extension clean distclean
+.PHONY: setup setup-313 test test-313 test-all test-heavy test-intel test-blender screenshots lint demo extension clean distclean
 
 setup: $(VENV)/.volray-setup
 setup-313: $(VENV313)/.volray-setup
@@ -128,3 +129,10 @@ compare:
 	$(call need_egl,compare); \
 	$(VENV_BENCH)/bin/python -m bench.compare_cli $(VOLUMES) --out $(COMPARE_OUT) \
 	    $$( [ -x $(PY) ] && echo --reader-python $(PY) ) $(COMPARE_ARGS)
+
+# make test-intel: tests/test_intel_cpu.py in .venv-bench, the one environment with Intel's CPU runtime, where
+# its real-runtime half runs (.venv and .venv313 skip it: every variant on Intel against PoCL, at 1, 8 and 16
+# lanes).  Not in .ci/run, which does not build the bench's environment; run it after touching the kernels.
+test-intel: $(VENV_BENCH)/.volray-setup
+	$(VENV_BENCH)/bin/python $(PIP_INSTALL) $$(grep -E '^pytest==' requirements-dev.txt)
+	$(VENV_BENCH)/bin/python -m pytest tests/test_intel_cpu.py $(PYTEST_ARGS)
