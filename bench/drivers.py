@@ -224,23 +224,23 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     repeats = 1 if plan.quick else plan.repeats_real
     settings = RenderSettings(width=plan.size, height=plan.size, step=plan.step)
     platforms = [name for name, _ in found]
+    # (driver, lanes) measured below: every lane count but a driver's unmeasured ones and the probes it failed
+    runs = {(name, lanes) for name in platforms for lanes in LANES if lanes not in UNMEASURED_LANES.get(name, ())}
     probes: dict[str, dict[str, str]] = {}
-    for name, _dev in found:
+    for name in platforms:
         for lanes in UNMEASURED_LANES.get(name, ()):
             notes.append(f"{name}: {lanes} lanes not measured (bench.drivers.UNMEASURED_LANES: it crashed there once, "
                          "and the choice file is shared by every machine)")
         for lanes in PROBED_LANES:
-            if lanes in UNMEASURED_LANES.get(name, ()):
+            if (name, lanes) not in runs:
                 probes.setdefault(name, {})[str(lanes)] = "not measured on this driver"
                 continue
             why = probe_lanes(name, lanes)
             probes.setdefault(name, {})[str(lanes)] = why or "rendered every variant"
             if why:
+                runs.discard((name, lanes))
                 notes.append(f"{name}: {lanes} lanes left out: {why}")
                 _log(f"  drivers: {name} at {lanes} lanes left out: {why}")
-    runs = {(name, lanes) for name, _dev in found for lanes in LANES
-            if lanes not in UNMEASURED_LANES.get(name, ())
-            and (lanes not in PROBED_LANES or probes[name][str(lanes)] == "rendered every variant")}
     # Compact storage as asked, so the drivers are compared on one storage whatever the rules say, and
     # the gradient records the driver renders with (the committed choice, fused or separate per type):
     # lanes are measured on the work users render.  A first run with separate records everywhere put
