@@ -121,6 +121,16 @@ PACKET_MARGIN = 1.02
 #: CT), x1.12 to x1.13 (abdomen CT) and x1.14 to x1.17 (the abdomen-like sample).
 LANES_MARGIN = 1.05
 
+#: The variants the defaults are chosen for: what the panel, the CLI and the render engine's users run.
+CHOSEN_FOR: tuple[str, ...] = ("FAST", "AUTO")
+
+#: Lane counts measured on the variants of :data:`CHOSEN_FOR` only, not on every variant: no CPU driver has
+#: chosen one ray per work-item (on the Intel Xeon, FAST and AUTO ran x1.86 slower at 1 lane than at 16 on
+#: Intel's driver, x2.39 than at 8 on PoCL), and its renders of the other six variants took about 170 s of
+#: the part's 729, which put ``make bench`` over its time budget.  :func:`choose` compares FAST and AUTO
+#: only, so the choice is the same.
+CHOSEN_ONLY_LANES: tuple[int, ...] = (1,)
+
 #: The standing defaults, kept unless a measurement beats them by :data:`MARGIN` (lanes: :data:`LANES_MARGIN`).
 STANDING_DRIVER = "Portable Computing Language"
 STANDING_LANES = 8
@@ -255,7 +265,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
         for variant in CHOICES:
             for lanes in LANES:
                 keys = [(name, lanes) for name in platforms if (name, lanes) in runs]
-                if not keys:
+                if not keys or (lanes in CHOSEN_ONLY_LANES and variant not in CHOSEN_FOR):
                     continue
                 images, errors, results = {}, {}, {}
                 for key in keys:  # warm-up: builds the program, uploads the volume and the tables
@@ -526,10 +536,6 @@ def _geomean(values: list[float]) -> float:
     return math.exp(sum(math.log(max(v, 1e-9)) for v in values) / len(values))
 
 
-#: The variants the defaults are chosen for: what the panel, the CLI and the render engine's users run.
-CHOSEN_FOR: tuple[str, ...] = ("FAST", "AUTO")
-
-
 def choose(results: dict) -> dict:
     """The defaults the measurements support: per driver its best lanes, the drivers fastest first.
 
@@ -612,9 +618,14 @@ def choose(results: dict) -> dict:
 
 
 def choice_file(results: dict, host: dict) -> dict:
-    """What ``addon/core/opencl/cpu_drivers.json`` holds: the choice and where it was measured."""
+    """One machine's entry of ``addon/core/opencl/cpu_drivers.json``: the choice, the CPU it was measured on
+    (``cpu``: the devices' name without PoCL's prefix, what the core matches a device against) and where."""
+    from addon.core.opencl.devices import cpu_model_name
+
     s = results["settings"]
-    return {"source": "bench/drivers.py", "machine": f"{host.get('cpu')}, {host.get('cores')} logical cores",
+    cpus = sorted({cpu_model_name(d["name"]) for d in results["devices"].values()})
+    return {"cpu": cpus[0] if cpus else host.get("cpu"),
+            "source": "bench/drivers.py", "machine": f"{host.get('cpu')}, {host.get('cores')} logical cores",
             "date": host.get("date"), "settings": (f"{', '.join(results['volumes'])} at {s['width']}x{s['height']}, step "
                                                     f"{s['step']}, {', '.join(results['variants'])}, median of "
                                                     f"{s['repeats']}"),
@@ -624,11 +635,37 @@ def choice_file(results: dict, host: dict) -> dict:
 
 
 def save_choice(results: dict, host: dict, path: Path | None = None) -> Path:
-    """Write :func:`choice_file` where the core reads it (``devices.MEASURED_PATH``)."""
-    from addon.core.opencl.devices import MEASURED_PATH
+    """Put this machine's :func:`choice_file` entry where the core reads it (``devices.MEASURED_PATH``).
+
+    The file keeps one entry per CPU model (``machines``): the entry of the same ``cpu`` is replaced in
+    place, a new CPU's is appended, and the others stay, so a run on one machine never overwrites what
+    another measured.  A file of one machine's choice (without ``machines``) becomes the first entry.
+    """
+    from addon.core.opencl.devices import MEASURED_PATH, cpu_model_name
 
     path = Path(path or MEASURED_PATH)
-    path.write_text(json.dumps(choice_file(results, host), indent=1) + "\n")
+    entry = choice_file(results, host)
+    try:
+        old = json.loads(path.read_text())
+    except FileNotFoundError:
+        old = {}
+    old = old if isinstance(old, dict) else {}
+    if isinstance(old.get("machines"), list):
+        machines = [m for m in old["machines"] if isinstance(m, dict)]
+    elif isinstance(old.get("drivers"), dict):  # one machine's choice: its CPU from its "machine" text
+        machines = [{"cpu": old.get("cpu") or cpu_model_name(str(old.get("machine", "")).split(",")[0]), **old}]
+    else:
+        machines = []
+    at = next((i for i, m in enumerate(machines) if m.get("cpu") == entry["cpu"]), None)
+    if at is None:
+        machines.append(entry)
+    else:
+        machines[at] = entry
+    data = {"source": "bench/drivers.py", "what": ("per CPU model the drivers part measured on, the defaults it "
+                                                     "chose; the core uses the entry whose cpu is its device's, else "
+                                                     "the first"),
+            "machines": machines}
+    path.write_text(json.dumps(data, indent=1) + "\n")
     return path
 
 
@@ -738,7 +775,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="out/drivers", help="folder for drivers.json and drivers.md")
     parser.add_argument("--save-choice", action="store_true",
                         help="write the choice to addon/core/opencl/cpu_drivers.json (the defaults follow it)")
+    parser.add_argument("--save-choice-from", metavar="DRIVERS_JSON",
+                        help="write the choice of an earlier full run (make bench's docs/results/drivers.json) to "
+                             "cpu_drivers.json instead of measuring")
     args = parser.parse_args(argv)
+    if args.save_choice_from:
+        return _save_choice_from(Path(args.save_choice_from))
     # Intel's compiler always reports its vectoriser's remarks: pyopencl would warn on every build
     warnings.filterwarnings("ignore", message="Non-empty compiler output")
     plan = config.quick() if args.quick else config.full()
@@ -757,6 +799,23 @@ def main(argv: list[str] | None = None) -> int:
             _log("drivers: --quick numbers mean nothing; the choice was not saved")
         else:
             _log(f"drivers: saved the choice to {save_choice(results, host)}")
+    return 0
+
+
+def _save_choice_from(path: Path) -> int:
+    """``--save-choice-from``: the choice of a full run's ``drivers.json``, saved as :func:`save_choice` does."""
+    try:
+        results = json.loads(path.read_text())
+        host, volumes = results["host"], results["volumes"]
+        results["choice"]["drivers"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"drivers: {path} is not a drivers part's drivers.json ({exc})", file=sys.stderr)
+        return 2
+    if list(volumes) != list(VOLUMES):
+        print(f"drivers: {path} measured {', '.join(volumes)}, not the full run's {', '.join(VOLUMES)} "
+              "(a --quick run?): the choice was not saved", file=sys.stderr)
+        return 2
+    _log(f"drivers: saved the choice of {path} ({host.get('cpu')}, {host.get('date')}) to {save_choice(results, host)}")
     return 0
 
 

@@ -65,6 +65,19 @@ def test_delay_part_times_rbdv_and_every_threshold(quick_run: Path):
     assert "RBDV / DELAY" in text and "Verdict:" in text and "vote over a work-group of 8x8" in text
 
 
+def test_drivers_part_renders_one_lane_only_for_the_variants_the_choice_compares(quick_run: Path):
+    from bench.drivers import CHOSEN_FOR, CHOSEN_ONLY_LANES
+
+    d = json.loads((quick_run / "drivers.json").read_text())
+    by_lanes: dict[int, set[str]] = {}
+    for row in d["rows"]:
+        by_lanes.setdefault(row["lanes"], set()).add(row["variant"])
+    assert set(CHOSEN_ONLY_LANES) <= set(by_lanes) and any(n not in CHOSEN_ONLY_LANES for n in by_lanes)
+    for lanes, variants in by_lanes.items():
+        assert variants == (set(CHOSEN_FOR) if lanes in CHOSEN_ONLY_LANES else set(d["variants"])), lanes
+    assert d["choice"]["cases"] > 0 and "1" in next(iter(d["choice"]["drivers"].values()))["geomean_s"]
+
+
 def test_leaveout_switches_include_the_gradient_volume_and_macrocells(quick_run: Path):
     d = json.loads((quick_run / "leaveout.json").read_text())
     for vol in d["switches"]:

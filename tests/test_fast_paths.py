@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -487,6 +489,73 @@ def test_the_packet_shape_follows_what_was_measured(device):
     assert devices.preferred_packet(device, 8, broken).rows == 1         # not a divisor of the lanes
     gpu = type("Gpu", (), {"platform": device.platform, "type": int(devices.import_pyopencl().device_type.GPU)})()
     assert devices.preferred_packet(gpu, 8, measured).rows == 1
+
+
+def _machine(cpu: str, storage: str, name: str) -> dict:
+    """One CPU model's entry of cpu_drivers.json: ``name``'s driver at 8 lanes, uint storage ``storage``."""
+    return {"cpu": cpu, "source": "bench/drivers.py", "machine": f"{cpu}, 2 logical cores", "date": "2026-01-01",
+            "order": [name], "drivers": {name: {"lanes": 8, "geomean_s": {"8": 0.2}, "storage": {"uint": storage},
+                                                "storage_s": {"uint": {"compact": 0.3, "float": 0.2}}}}}
+
+
+def test_the_defaults_follow_the_entry_measured_on_the_devices_cpu(device, tmp_path):
+    from addon.core.opencl import devices
+
+    if not int(device.type) & int(devices.import_pyopencl().device_type.CPU):
+        pytest.skip("the drivers part measures CPU drivers")
+    name, cpu = device.platform.name.strip(), devices.cpu_model(device)
+    assert cpu and not cpu.startswith("pthread-") and devices.cpu_model_name("pthread-AMD EPYC") == "AMD EPYC"
+    path = tmp_path / "cpu_drivers.json"
+    path.write_text(json.dumps({"machines": [_machine("Other CPU", "compact", name), _machine(cpu, "float", name)]}))
+    mine = devices.measured_cpu_drivers(path, device)
+    assert mine["cpu"] == cpu and mine["matched"]
+    choice = devices.preferred_storage(device, "uint", mine)
+    assert not choice.compact and f"on {cpu}, 2 logical cores" in choice.reason and "not measured" not in choice.reason
+    # a CPU no entry was measured on takes the first entry, and its reasons say so
+    path.write_text(json.dumps({"machines": [_machine("Other CPU", "compact", name)]}))
+    other = devices.measured_cpu_drivers(path, device)
+    assert other["cpu"] == "Other CPU" and not other["matched"]
+    reason = devices.preferred_storage(device, "uint", other).reason
+    assert reason.startswith("compact: measured") and f"this CPU ({cpu}) was not measured" in reason
+    # one machine's choice without "machines" (the file's earlier layout) is that choice, on any CPU
+    path.write_text(json.dumps(_machine("Other CPU", "float", name)))
+    assert not devices.preferred_storage(device, "uint", devices.measured_cpu_drivers(path, device)).compact
+
+
+def test_saving_a_choice_replaces_only_its_own_cpus_entry(tmp_path):
+    from bench.drivers import save_choice
+
+    pocl = "Portable Computing Language"
+    path = tmp_path / "cpu_drivers.json"
+    old = {k: v for k, v in _machine("Intel(R) Xeon(R) Processor @ 2.00GHz", "compact", pocl).items() if k != "cpu"}
+    path.write_text(json.dumps(old))  # one machine's choice, the earlier layout: its CPU from its machine text
+
+    def results(lanes: int) -> dict:
+        return {"settings": {"width": 512, "height": 512, "step": 0.5, "repeats": 3}, "volumes": ["engine_ct"],
+                "variants": ["FAST"], "devices": {pocl: {"name": "pthread-AMD EPYC"}},
+                "choice": {"drivers": {pocl: {"lanes": lanes, "geomean_s": {str(lanes): 0.1}}}, "order": [pocl]}}
+
+    host = {"cpu": "AMD EPYC", "cores": 2, "date": "2026-12-21"}
+    save_choice(results(8), host, path)
+    first = json.loads(path.read_text())["machines"]
+    assert [m["cpu"] for m in first] == ["Intel(R) Xeon(R) Processor @ 2.00GHz", "AMD EPYC"]
+    assert first[0]["drivers"] == old["drivers"]
+    save_choice(results(16), host, path)  # the same CPU again: its entry replaced in place, the other kept
+    again = json.loads(path.read_text())["machines"]
+    assert [m["cpu"] for m in again] == [m["cpu"] for m in first] and again[0] == first[0]
+    assert again[1]["drivers"][pocl]["lanes"] == 16
+
+
+def test_a_quick_runs_drivers_file_is_not_saved_as_the_choice(tmp_path, monkeypatch):
+    from addon.core.opencl import devices
+    from bench.drivers import main
+
+    target = tmp_path / "cpu_drivers.json"
+    monkeypatch.setattr(devices, "MEASURED_PATH", target)
+    quick = tmp_path / "drivers.json"
+    quick.write_text(json.dumps({"host": {"cpu": "AMD EPYC"}, "volumes": ["engine_like"], "choice": {"drivers": {}}}))
+    assert main(["--save-choice-from", str(quick)]) == 2 and not target.exists()
+    assert main(["--save-choice-from", str(tmp_path / "missing.json")]) == 2 and not target.exists()
 
 
 def test_the_packet_choice_needs_its_margin():

@@ -4,8 +4,8 @@ pyopencl is imported inside the functions, so the core imports where OpenCL is
 missing and the Blender layer can report that as one clear message.
 
 Where several CPU drivers are installed (PoCL and Intel's runtime, :mod:`.intel_cpu`), the
-default CPU device and the rays per work-item (lanes) follow what ``bench/drivers.py`` measured,
-kept in ``cpu_drivers.json`` beside this file with the numbers that decided them.
+default CPU device and the rays per work-item (lanes) follow what ``bench/drivers.py`` measured on
+the same CPU model, kept in ``cpu_drivers.json`` beside this file with the numbers that decided them.
 """
 
 from __future__ import annotations
@@ -238,19 +238,64 @@ MEASURED_PATH = Path(__file__).with_name("cpu_drivers.json")
 
 _measured: dict | None = None
 
+#: What PoCL puts before the CPU's own name in its device name (``pthread-AMD EPYC``; newer releases ``cpu-``).
+_POCL_PREFIXES = ("pthread-", "cpu-", "basic-")
 
-def measured_cpu_drivers(path: Path | None = None) -> dict:
-    """The measured choice (``cpu_drivers.json``), or ``{}`` when it is missing or unreadable.
 
-    Keys: ``drivers`` (platform name -> ``lanes``, ``geomean_s`` per lanes, ``fast_s`` per lanes),
-    ``order`` (platform names, fastest first), ``machine``, ``date``, ``settings``, ``source``.
+def cpu_model(device) -> str:
+    """The CPU a CPU device runs on, as its driver names it, with PoCL's prefix taken off: the key of
+    a machine's entry in ``cpu_drivers.json`` (``AMD EPYC`` for both Intel's ``AMD EPYC`` and PoCL's
+    ``pthread-AMD EPYC``)."""
+    return cpu_model_name(str(device.name))
+
+
+def cpu_model_name(name: str) -> str:
+    """A CPU device's name without PoCL's prefix (see :func:`cpu_model`)."""
+    name = name.strip()
+    for prefix in _POCL_PREFIXES:
+        if name.startswith(prefix):
+            return name[len(prefix):].strip()
+    return name
+
+
+def measured_cpu_drivers(path: Path | None = None, device=None) -> dict:
+    """The measured choice (``cpu_drivers.json``) for ``device``'s CPU, or ``{}`` when it is missing or unreadable.
+
+    The file holds one entry per CPU model it was measured on (``machines``), because the choices differ
+    between them: for the 8-bit engine CT on Intel's driver (FAST and AUTO), the Intel Xeon (AVX-512)
+    measured fused records x1.12 faster than separate ones and float32 storage x6.8 slower than compact,
+    where the AMD EPYC (AVX2) measured fused records x1.00 and float32 x1.26 faster.  The entry whose
+    ``cpu`` is ``device``'s (:func:`cpu_model`) is returned; on a CPU none was measured on, the first
+    entry, marked ``matched: False`` with the ``asked_cpu`` (the reasons then say so).  A file of one
+    machine's choice without ``machines`` is that choice.
+
+    Keys: ``drivers`` (platform name -> ``lanes``, ``geomean_s`` per lanes, ``fast_s`` per lanes, and the
+    storage, records and packet choices), ``order`` (platform names, fastest first), ``cpu``, ``machine``,
+    ``date``, ``settings``, ``source``, ``matched``.
     """
     global _measured
     if path is not None:
-        return _read_measured(path)
-    if _measured is None:
-        _measured = _read_measured(MEASURED_PATH)
-    return _measured
+        data = _read_measured(path)
+    else:
+        if _measured is None:
+            _measured = _read_measured(MEASURED_PATH)
+        data = _measured
+    return choice_for_cpu(data, cpu_model(device) if device is not None else None)
+
+
+def choice_for_cpu(data: dict, cpu: str | None) -> dict:
+    """The entry of ``data`` (``cpu_drivers.json``) measured on ``cpu``, else its first (see
+    :func:`measured_cpu_drivers`); ``data`` itself when it is one machine's choice."""
+    machines = data.get("machines")
+    if not isinstance(machines, list):
+        return data
+    usable = [m for m in machines if isinstance(m, dict) and isinstance(m.get("drivers"), dict)]
+    if not usable:
+        return {}
+    for entry in usable:
+        if cpu is not None and entry.get("cpu") == cpu:
+            return {**entry, "matched": True}
+    return {**usable[0], "matched": cpu is None, "asked_cpu": cpu}
 
 
 def _read_measured(path: Path) -> dict:
@@ -261,11 +306,16 @@ def _read_measured(path: Path) -> dict:
     except (OSError, ValueError) as exc:
         log.warning("cannot read the measured CPU drivers %s (%s): the defaults are the unmeasured ones", path, exc)
         return {}
-    return data if isinstance(data, dict) and isinstance(data.get("drivers"), dict) else {}
+    if not isinstance(data, dict):
+        return {}
+    return data if isinstance(data.get("drivers"), dict) or isinstance(data.get("machines"), list) else {}
 
 
 def _where(measured: dict) -> str:
-    return f"{measured.get('source', 'bench/drivers.py')} on {measured.get('machine', '?')}, {measured.get('date', '?')}"
+    where = f"{measured.get('source', 'bench/drivers.py')} on {measured.get('machine', '?')}, {measured.get('date', '?')}"
+    if measured.get("matched", True):
+        return where
+    return f"{where}; this CPU ({measured.get('asked_cpu')}) was not measured, so the file's first machine's choice"
 
 
 def preferred_cpu(cpus: list, measured: dict | None = None) -> tuple[object, str]:
@@ -277,7 +327,7 @@ def preferred_cpu(cpus: list, measured: dict | None = None) -> tuple[object, str
     """
     if len(cpus) == 1:
         return cpus[0], ""
-    measured = measured_cpu_drivers() if measured is None else measured
+    measured = measured_cpu_drivers(device=cpus[0]) if measured is None else measured
     order = list(measured.get("order") or [])
     rank = {name: i for i, name in enumerate(order)}
     ranked = sorted(range(len(cpus)), key=lambda i: (rank.get(cpus[i].platform.name.strip(), len(rank)), i))
@@ -329,7 +379,7 @@ def preferred_lanes(device, measured: dict | None = None) -> LanesChoice:
     cl = import_pyopencl()
     if not int(device.type) & int(cl.device_type.CPU):
         return LanesChoice(1, "not a CPU: 1 ray per work-item, the hardware already runs work-items in warps")
-    measured = measured_cpu_drivers() if measured is None else measured
+    measured = measured_cpu_drivers(device=device) if measured is None else measured
     name = device.platform.name.strip()
     entry = (measured.get("drivers") or {}).get(name)
     if not entry:
@@ -382,7 +432,7 @@ def preferred_storage(device, gradient_type: str | None, measured: dict | None =
     cl = import_pyopencl()
     if not int(device.type) & int(cl.device_type.CPU):
         return StorageChoice(True, "compact: not a CPU (bench/drivers.py measures CPU drivers only)")
-    measured = measured_cpu_drivers() if measured is None else measured
+    measured = measured_cpu_drivers(device=device) if measured is None else measured
     name = device.platform.name.strip()
     entry = (measured.get("drivers") or {}).get(name) or {}
     rule = entry.get("storage") or {}
@@ -422,7 +472,7 @@ def preferred_records(device, gradient_type: str, measured: dict | None = None) 
     cl = import_pyopencl()
     if not int(device.type) & int(cl.device_type.CPU):
         return False, "separate: not a CPU (bench/drivers.py measures CPU drivers only)"
-    measured = measured_cpu_drivers() if measured is None else measured
+    measured = measured_cpu_drivers(device=device) if measured is None else measured
     name = device.platform.name.strip()
     entry = (measured.get("drivers") or {}).get(name) or {}
     rule = entry.get("records") or {}
@@ -480,7 +530,7 @@ def preferred_packet(device, lanes: int, measured: dict | None = None) -> Packet
     cl = import_pyopencl()
     if not int(device.type) & int(cl.device_type.CPU):
         return PacketChoice(1, f"one row of {lanes}: not a CPU (bench/drivers.py measures CPU drivers only)")
-    measured = measured_cpu_drivers() if measured is None else measured
+    measured = measured_cpu_drivers(device=device) if measured is None else measured
     name = device.platform.name.strip()
     entry = (measured.get("drivers") or {}).get(name) or {}
     if "packet_rows" not in entry:
