@@ -8,6 +8,8 @@
   default reads each shaded sample's gradient from a per-voxel gradient volume (its bytes are shown).
 * Macrocells: ``Renderer(macrocells=False)`` tests bricks only; the default tests 4^3-brick
   macrocells first (the jumps are counted).
+* Table span: ``Renderer(table_span=False)`` looks every sample up in the transfer function's
+  table; the default skips the lookup for packets outside the table's visible span (the same image).
 * Buffer reuse: a fresh renderer's first render (volume upload, brick tables,
   kernel build) against its second (nothing uploaded).
 * Transfer-function change: deriving brick visibility from the cached min/max
@@ -36,7 +38,7 @@ def _kernel(renderer, volume, tf, camera, settings, variant, repeats):
 
 
 #: The renderer switches :func:`switches` turns on and off.
-SWITCHES: tuple[str, ...] = ("footprint", "compact_storage", "gradient_volume", "macrocells")
+SWITCHES: tuple[str, ...] = ("footprint", "compact_storage", "gradient_volume", "macrocells", "table_span")
 
 
 def switches(device, volume: Volume, settings: RenderSettings, variants=("FAST", "TVS"), repeats: int = 3) -> dict:

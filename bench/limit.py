@@ -40,12 +40,13 @@ STAGES = ("trilinear read", "classification", "gradient read", "lighting and com
 
 
 def params_for(volume: Volume, camera: Camera, settings: RenderSettings, scale: float, offset: float,
-               rect: tuple[int, int, int, int], gradient_units: float = 1.0) -> np.ndarray:
+               rect: tuple[int, int, int, int], table: np.ndarray, gradient_units: float = 1.0) -> np.ndarray:
     """The kernels' ``Params`` for one render, as :meth:`Renderer.render` fills them (no early termination:
-    ``sample_only.cl`` takes every sample; one brick, since it skips none)."""
+    ``sample_only.cl`` takes every sample; one brick, since it skips none; ``table``: the step table
+    whose visible span the ladder's classification tests, as the variants' does)."""
     basis = camera.basis(settings.width, settings.height)
     return make_params(volume, basis, replace(settings, ert_threshold=1.0), scale, offset, rect, brick_dims=(1, 1, 1),
-                       gradient_units=gradient_units)
+                       gradient_units=gradient_units, table=table)
 
 
 #: Packet shapes (rows of pixels) whose bare read the ladder also times: the limit is the fastest.
@@ -111,8 +112,9 @@ def sample_only(renderer: Renderer, volume: Volume, camera: Camera, settings: Re
         built = PROGRAMS.get(ctx, "sample_only.cl", defines, kernel_name="sample_only")
     kernel = built.kernel
     no_gradient = cl.Buffer(ctx, cl.mem_flags.READ_ONLY, size=16)  # sampling alone reads no gradient volume
-    kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect), visible, out, counters,
-                    no_gradient)
+    no_table = np.zeros((LUT_SIZE, 4), np.float32)  # the bare read classifies nothing
+    kernel.set_args(vol, index, lut, params_for(volume, camera, settings, scale, offset, rect, no_table), visible, out,
+                    counters, no_gradient)
     global_size = packet_global_size(rw, rh, lanes, defines["PACKET_ROWS"], local)
     times = []
     for i in range(repeats + 1):  # the first launch warms caches and page mappings: not timed
@@ -162,17 +164,19 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     cl = renderer.cl
     ctx, queue, local = renderer.context, renderer.queue, renderer.local_size
     # the renderer's own upload, step table and gradient volume: what its variants read, built once
-    inputs = renderer.dense_inputs(volume, tf.step_table(volume.value_range, settings.step / tf.unit_step))
+    table = tf.step_table(volume.value_range, settings.step / tf.unit_step)
+    inputs = renderer.dense_inputs(volume, table)
     rect = box_footprint(camera.basis(settings.width, settings.height), volume.box_min, volume.box_max)
     _x0, _y0, rw, rh = rect
     units = inputs.gradient.unit_scale(inputs.scale) if inputs.gradient is not None else 1.0
-    params = params_for(volume, camera, settings, inputs.scale, inputs.offset, rect, gradient_units=units)
+    params = params_for(volume, camera, settings, inputs.scale, inputs.offset, rect, table, gradient_units=units)
     mf = cl.mem_flags
     visible = cl.Buffer(ctx, mf.READ_ONLY, size=16)  # nothing is skipped
     out = cl.Buffer(ctx, mf.WRITE_ONLY, size=settings.width * settings.height * 16)
     counters = cl.Buffer(ctx, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
     shape = _packet_rows(renderer, lanes)
-    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=shape)
+    defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=shape,
+                             table_span=getattr(renderer, "table_span", True))
 
     def build(stage: int, rows: int, records: bool = True):
         options = {**defines, "STAGE": stage, "PACKET_ROWS": rows}

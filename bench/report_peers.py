@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from addon.core.settings import VARIANTS
 
+from .leaveout import SWITCHES
 from .machine import header
 from .report_compare import compare_md
 from .report_tables import _f, _table
@@ -72,7 +73,7 @@ def leaveout_md(lo: dict) -> str:
                     "the Table 1 size and step, transfer function and camera of Table 1"), ""]
     rows = []
     for vol in lo["switches"]:
-        for option in ("footprint", "compact_storage", "gradient_volume", "macrocells"):
+        for option in SWITCHES:
             for r in vol.get(option, []):
                 rows.append([vol["volume"], option.replace("_", " "), "on" if r["on"] else "off", r["variant"],
                              _f(r["parallel_s"], 4), r["rays_launched"], r.get("bricks_skipped", ""),

@@ -18,7 +18,7 @@ __kernel void render(KERNEL_ARGS)
         vi work = live & ~skip;
         if (any_lane(work)) {
             vf s = sample_packet(G, P, x, y, z);
-            Colour c = classify_packet(lut, s);
+            Colour c = classify_packet(lut, P, s);
             taken += COUNT(work);
             Weight w = shade_packet(G, P, x, y, z, c, &k);
             shaded += COUNT(work);

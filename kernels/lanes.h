@@ -234,8 +234,23 @@ VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i
 /* A classified packet: colour and optical depth per lane (zero for NaN). */
 typedef struct { vf r, g, b, tau; } Colour;
 
-VR_INLINE Colour classify_packet(__global const float4 *lut, vf s)
+/* Every lane's (r, g, b, tau) from the table (see classify).  With LUT_SPAN, a packet none of whose
+ * lanes lies inside the table's visible span (P->span: table positions [x, y), outside which both
+ * entries a sample reads have tau = 0, addon/core/transfer.py's visible_span) is transparent without
+ * the table: two comparisons instead of a lookup per lane, on the samples of air and hidden tissue
+ * that are most of a CT's.  The image is unchanged (a sample with tau = 0 weighs nothing, whatever
+ * its colour).  Measured against every sample looked up (AMD EPYC, 5 volumes, 8 variants, alternated):
+ * x1.14 in geometric mean on Intel's driver, TVS and RBDV x1.09 to x1.54; x1.09 on PoCL.  Testing the
+ * span lane by lane inside a straddling packet bought nothing more (x1.01). */
+VR_INLINE Colour classify_packet(__global const float4 *lut, const Params *P, vf s)
 {
+#if LUT_SPAN
+    vf f = s * (float)(LUT_SIZE - 1);   /* classify's own product: the same rounding */
+    if (!any_lane(MASK(f >= P->span.x) & MASK(f < P->span.y))) {
+        Colour none = {F0, F0, F0, F0};
+        return none;
+    }
+#endif
     uvf u;
     u.v = s;
     float4 q[LANES];   /* each lane's (r, g, b, tau), then regrouped per channel in registers */
@@ -340,7 +355,7 @@ VR_INLINE void sample_or_hold(Grid *G, const Params *P, __global const float4 *l
                               AccumP *acc, vi *i, vi *held, Colour *hc, vi *taken)
 {
     vf s = sample_packet(G, P, x, y, z);
-    Colour c = classify_packet(lut, s);
+    Colour c = classify_packet(lut, P, s);
     *taken += COUNT(go);
     vi lit = go & MASK(VISIBLE_P(s, c));
     vi dark = go & ~lit;

@@ -64,7 +64,7 @@ __kernel void sample_only(KERNEL_ARGS)
         PACKET_POINTS
         vf s = sample_packet(G, P, x, y, z);
 #if STAGE >= 1
-        Colour c = classify_packet(lut, s);
+        Colour c = classify_packet(lut, P, s);
 #endif
 #if STAGE == 1
         s = c.r + c.g + c.b + c.tau;

@@ -57,7 +57,7 @@ __kernel void render_scene(__global const VOXEL_T *vol, __global const int *inde
             continue;
         }
         float s = sample_packet(g, P, x, y, z);
-        Colour c = classify_packet(lut + next * LUT_SIZE, s);
+        Colour c = classify_packet(lut + next * LUT_SIZE, P, s);
         taken += 1;
         Weight w = no_weight();
         if (VISIBLE_P(s, c)) {

@@ -9,7 +9,7 @@ __kernel void render(KERNEL_ARGS)
     while (any_lane(live)) {
         PACKET_POINTS
         vf s = sample_packet(G, P, x, y, z);
-        Colour c = classify_packet(lut, s);
+        Colour c = classify_packet(lut, P, s);
         taken += COUNT(live);
         vi lit = live & MASK(VISIBLE_P(s, c));
         Weight w;

@@ -21,6 +21,7 @@
  *                                       sample reads the records and its shading reuses them (dense.h)
  *   -DVOXEL_SIGNED=0|1                  1: VOXEL_T is signed (how a fused record's value is unpacked)
  *   -DSHININESS_INT=0|n                 n > 0: the specular power is that integer, taken by squaring (no pow)
+ *   -DLUT_SPAN=0|1                      1: a packet outside the table's visible span skips the lookup (lanes.h)
  */
 /* No fused multiply-adds: a packet and a single ray then round identically,
  * so the 1-lane sequential baseline and the 8-lane parallel build give the
@@ -69,6 +70,9 @@
 #ifndef SHININESS_INT
 #define SHININESS_INT 0
 #endif
+#ifndef LUT_SPAN
+#define LUT_SPAN 1
+#endif
 
 /* Only float4/int4 members: the host mirrors this with a numpy dtype and no
  * member ever needs padding, on any device. */
@@ -91,6 +95,8 @@ typedef struct {
     int4 lead;       /* sparse: grid voxels before the box's first voxel along x, y, z; unused */
     int4 cells;      /* sparse: cells along x, y, z; w: entries of the top table (blocks follow) */
     float4 grad;     /* xyz: gradient-volume units to the shading's gradient per smallest voxel, per axis */
+    float4 span;     /* x, y: table positions f = s (LUT_SIZE - 1), [x, y) (+-inf: open), outside which a
+                        sample's tau is 0 (classify_packet, LUT_SPAN); zw unused */
 } Params;
 
 typedef struct {

@@ -78,13 +78,19 @@ def test_drivers_part_renders_one_lane_only_for_the_variants_the_choice_compares
     assert d["choice"]["cases"] > 0 and "1" in next(iter(d["choice"]["drivers"].values()))["geomean_s"]
 
 
-def test_leaveout_switches_include_the_gradient_volume_and_macrocells(quick_run: Path):
+def test_leaveout_switches_include_the_gradient_volume_macrocells_and_the_table_span(quick_run: Path):
     d = json.loads((quick_run / "leaveout.json").read_text())
     for vol in d["switches"]:
         on = {r["on"]: r for r in vol["gradient_volume"]}
         assert on[True]["device_bytes"] > on[False]["device_bytes"] and "gradients" in on[True]["storage"]
         jumps = {r["on"]: r["bricks_skipped"] for r in vol["macrocells"]}
         assert jumps[True] <= jumps[False]  # fewer jumps, or none to make on --quick's tiny volumes
+        span = vol["table_span"]
+        variants = {r["variant"] for r in vol["macrocells"]}
+        assert {(r["on"], r["variant"]) for r in span} == {(on, v) for on in (True, False) for v in variants}
+        assert all(r["parallel_s"] > 0 for r in span)
+    text = (quick_run / "leaveout.md").read_text()
+    assert "| table span | on | FAST |" in text and "| table span | off | FAST |" in text
 
 
 def test_sparse_part_sets_both_layouts_side_by_side(quick_run: Path):

@@ -6,7 +6,8 @@
 * macrocells over the bricks: the same image with fewer jumps;
 * the specular power by squaring against ``pow``, and both against the float64 reference;
 * DELAY (iteration delaying) against RBDV at every threshold;
-* fused gradient records (values in the short4 records) against separate ones, and their measured choice.
+* fused gradient records (values in the short4 records) against separate ones, and their measured choice;
+* the table's visible span: every visible sample inside it, and the lookup it saves skipped, the image kept.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from addon.core.opencl.gradients import plan_gradient
 from addon.core.opencl.renderer import Renderer, shininess_define
 from addon.core.reference import render_reference
 from addon.core.settings import RenderSettings, ShadingSettings
+from addon.core.transfer import LUT_SIZE, TransferFunction, visible_span
 from addon.core.volume import Volume
 from tests.volumes import TF, shell
 
@@ -705,3 +707,105 @@ def test_a_lane_count_whose_probe_dies_is_reported_with_its_signal():
         raise subprocess.TimeoutExpired(cmd, kw["timeout"])
 
     assert "did not finish" in probe_lanes("X", 16, run=hang)
+
+
+# ---------------------------------------------------------------- the table's visible span
+def _classified_tau(table: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The optical depth kernels/volray.h's classify gives, in float32 (NaN: 0)."""
+    s = s.astype(np.float32)
+    f = s * np.float32(LUT_SIZE - 1)
+    safe = np.where(np.isnan(f), 0, f)
+    i = np.minimum(np.trunc(safe).astype(np.int64), LUT_SIZE - 2)
+    w = (safe - i.astype(np.float32)).astype(np.float32)
+    a, b = table[i, 3], table[i + 1, 3]
+    tau = (a + (b - a) * w).astype(np.float32)
+    return np.where(np.isnan(f), np.float32(0), tau), f
+
+
+def _entry(i: int) -> float:
+    return i / (LUT_SIZE - 1)
+
+
+#: Tables and the span each must get: its bounds (None: finite, to be checked for tightness).
+SPAN_TABLES = {
+    "ramp from mid-range": (((0.0, 0, 0, 0, 0), (0.4, 0, 0, 0, 0), (1.0, 1, 1, 1, 0.8)), (None, np.inf)),
+    "bump in the middle": (((0.0, 1, 1, 1, 0), (0.3, 1, 1, 1, 0), (0.35, 1, 1, 1, 0.6), (0.4, 1, 1, 1, 0),
+                            (1.0, 1, 1, 1, 0)), (None, None)),
+    "visible from entry 2": (((0.0, 0, 0, 0, 0), (_entry(1), 0, 0, 0, 0), (_entry(2), 0, 0, 0, 0.5),
+                              (1.0, 0, 0, 0, 0.5)), (1.0, np.inf)),
+    "visible from entry 1": (((0.0, 0, 0, 0, 0), (_entry(1), 0, 0, 0, 0.5), (1.0, 0, 0, 0, 0.5)),
+                             (-np.inf, np.inf)),
+    "visible up to entry L - 3": (((0.0, 0, 0, 0, 0.2), (_entry(LUT_SIZE - 3), 0, 0, 0, 0.2),
+                                   (_entry(LUT_SIZE - 2), 0, 0, 0, 0), (1.0, 0, 0, 0, 0)), (-np.inf, LUT_SIZE - 2)),
+    "visible up to entry L - 2": (((0.0, 0, 0, 0, 0.2), (_entry(LUT_SIZE - 2), 0, 0, 0, 0.2), (1.0, 0, 0, 0, 0)),
+                                  (-np.inf, np.inf)),
+    "nothing visible": (((0.0, 1, 0, 0, 0), (1.0, 0, 1, 0, 0)), (0.0, 0.0)),
+    "all visible": (((0.0, 1, 1, 1, 0.3), (1.0, 1, 1, 1, 0.3)), (-np.inf, np.inf)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SPAN_TABLES))
+def test_every_sample_with_optical_depth_lies_in_the_tables_visible_span(name):
+    points, expected = SPAN_TABLES[name]
+    table = TransferFunction(points=points).step_table((0.0, 1.0), 0.5)
+    lo, hi = visible_span(table)
+    for got, want in zip((lo, hi), expected):
+        assert np.isfinite(got) if want is None else got == want
+    entries = np.arange(LUT_SIZE, dtype=np.float64)
+    # every entry edge and its float32 neighbours, a dense sweep, values a rounding error outside 0..1
+    # (not a whole entry below 0: the kernels would read before the table, and no storage makes those)
+    edges = np.concatenate([entries / (LUT_SIZE - 1), np.linspace(-1e-4, 1.0 + 1e-3, 200_001)]).astype(np.float32)
+    s = np.concatenate([edges, np.nextafter(edges, np.float32(-1)), np.nextafter(edges, np.float32(2)),
+                        np.float32([np.nan, -1e-7, 1.0 + 1e-7])])
+    tau, f = _classified_tau(table, s)
+    inside = (f >= np.float32(lo)) & (f < np.float32(hi))
+    assert not np.any(tau[~inside] != 0), "a sample outside the span has optical depth"
+    # tight: within one entry of each finite bound some sample has depth
+    if np.isfinite(lo) and lo < hi:
+        assert np.any(tau[(f >= lo) & (f < lo + 1)] > 0)
+    if np.isfinite(hi) and lo < hi:
+        assert np.any(tau[(f >= hi - 1) & (f < hi)] > 0)
+
+
+SPAN_CASES = {
+    "float32 shell": shell(),
+    "uint8 noise": noise(np.uint8, 0, 255),
+    "int16 CT noise": noise(np.int16, -1000, 3000),
+}
+
+
+@pytest.fixture(scope="module")
+def span_renderers(device) -> dict[bool, Renderer]:
+    return {on: Renderer(device, compact_storage=True, table_span=on) for on in (True, False)}
+
+
+@pytest.mark.parametrize("variant", ["BVR", "TVS", "FAST", "DELAY"])
+@pytest.mark.parametrize("case", sorted(SPAN_CASES))
+def test_the_span_test_keeps_the_image_to_the_bit(span_renderers, case, variant):
+    volume = SPAN_CASES[case]
+    tf = TransferFunction(points=SPAN_TABLES["bump in the middle"][0])
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    on, off = (span_renderers[state].render(volume, tf, camera, S, variant) for state in (True, False))
+    assert "-DLUT_SPAN=1" in on.build_options and "-DLUT_SPAN=0" in off.build_options
+    assert on.image.max() > 0.05
+    assert np.array_equal(on.image, off.image)
+    assert on.counters == off.counters
+
+
+@pytest.mark.parametrize("lanes", [1, 8])
+def test_packets_outside_the_span_skip_the_table(device, monkeypatch, lanes):
+    # The span the host computes decides: told that nothing is visible, the kernel never reads the
+    # table and renders nothing; told that everything may be, it renders the image of the true span.
+    import addon.core.opencl.renderer as renderer_module
+
+    volume = shell()
+    camera = Camera.orbit_volume(volume, 30.0, 20.0)
+    true_span = Renderer(device, lanes=lanes).render(volume, TF, camera, S, "TVS")
+    assert true_span.image[..., 3].max() > 0.5
+    monkeypatch.setattr(renderer_module, "visible_span", lambda table: (0.0, 0.0))
+    empty = Renderer(device, lanes=lanes).render(volume, TF, camera, S, "TVS")
+    assert not empty.image.any() and empty.counters["samples_shaded"] == 0
+    assert empty.counters["samples_taken"] == true_span.counters["samples_taken"]
+    monkeypatch.setattr(renderer_module, "visible_span", lambda table: (-np.inf, np.inf))
+    everything = Renderer(device, lanes=lanes).render(volume, TF, camera, S, "TVS")
+    assert np.array_equal(everything.image, true_span.image)

@@ -167,6 +167,43 @@ class TransferFunction:
         return cls.from_dict(obj)
 
 
+
+def visible_span(table: np.ndarray) -> tuple[float, float]:
+    """The table positions ``[lo, hi)`` outside which classification gives an optical depth of exactly 0.
+
+    The kernels classify a sample at ``f = s (L - 1)`` from entries ``i = min(floor(f), L - 2)`` and
+    ``i + 1`` (``docs/model.md``), so a sample whose two entries both have ``tau = 0`` is transparent
+    whatever its weight.  Their ``classify_packet`` tests ``lo <= f < hi`` on whole packets and reads
+    the table only when some lane lies inside: most samples of a CT lie in air or tissue that the
+    transfer function hides, and the table lookup is a third to a half of a trilinear read's cost.
+
+    With ``j0`` and ``j1`` the first and last entries with ``tau > 0``, ``lo = j0 - 1`` and
+    ``hi = j1 + 1``, both integers, so the float32 comparison is exact.  ``lo`` is ``-inf`` when
+    ``j0 < 2`` (a sample a rounding error below 0 reads entries 0 and 1, with a negative weight) and
+    ``hi`` is ``+inf`` when ``j1 > L - 3`` (a sample above 1 reads the last two); a table with no
+    visible entry has the empty span ``(0, 0)``.  A NaN sample is outside every span, as it is
+    transparent.  Nothing the image depends on changes: a lane outside gets zero colour as well,
+    and the colour of a sample with ``tau = 0`` is weighted by its opacity, 0.
+
+    Parameters
+    ----------
+    table : numpy.ndarray
+        ``(L, 4)`` step table ``(r, g, b, tau)`` (:meth:`TransferFunction.step_table`).
+
+    Returns
+    -------
+    tuple of float
+        ``(lo, hi)`` in table positions.
+    """
+    size = len(table)
+    shown = np.flatnonzero(np.asarray(table)[:, 3] > 0)
+    if shown.size == 0:
+        return 0.0, 0.0
+    first, last = int(shown[0]), int(shown[-1])
+    lo = float(first - 1) if first >= 2 else -np.inf
+    hi = float(last + 1) if last <= size - 3 else np.inf
+    return lo, hi
+
 # ---------------------------------------------------------------------- presets
 # Values follow the usual CT windows (bone from ~200 HU, soft tissue -100..300 HU,
 # as in 3D Slicer's CT presets); opacities are per voxel step.

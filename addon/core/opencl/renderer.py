@@ -28,7 +28,7 @@ from ..camera import Camera, box_footprint
 from ..errors import DeviceError, KernelBuildError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
 from ..sparse import STORED_VOXELS, from_dense
-from ..transfer import LUT_SIZE, TransferFunction
+from ..transfer import LUT_SIZE, TransferFunction, visible_span
 from ..volume import Volume
 from .devices import (
     PacketChoice,
@@ -51,7 +51,7 @@ PARAMS_DTYPE = np.dtype([
     ("eye", _F4), ("forward", _F4), ("right", _F4), ("up", _F4), ("box_min", _F4), ("box_max", _F4),
     ("spacing", _F4), ("origin", _F4), ("shading", _F4), ("misc", _F4),
     ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4), ("lead", _I4), ("cells", _I4),
-    ("grad", _F4),
+    ("grad", _F4), ("span", _F4),
 ])
 
 #: Largest number of slots the kernels address: slot * 729 + 728 must fit a 32-bit int.
@@ -155,11 +155,12 @@ def shininess_define(shininess: float) -> int:
 
 
 def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: RenderSettings, lanes: int,
-                   sparse: bool = False, packet_rows: int = 1) -> dict[str, object]:
+                   sparse: bool = False, packet_rows: int = 1, table_span: bool = True) -> dict[str, object]:
     """The build options of ``kernels/volray.h`` for one render (``docs/model.md``; all are recorded).
 
     ``storage`` is the renderer's record of the uploaded values; ``gradient`` the plan of the gradient
-    volume the kernels read, ``None`` for six reads per shaded sample.
+    volume the kernels read, ``None`` for six reads per shaded sample; ``table_span``: packets outside
+    the table's visible span skip the lookup (``LUT_SPAN``; off only to measure what it saves).
     """
     kind = gradient.cl_type if gradient is not None else None
     return {"VOXEL_T": storage["type"], "VOXEL_FLOAT": int(storage["type"] == "float"),
@@ -169,7 +170,7 @@ def kernel_defines(storage: dict, gradient: GradientPlan | None, settings: Rende
             "GRAD_PACKED": int(kind == "uint"), "GRAD_INT": int(kind == "short4"),
             "GRADIENT_FUSED": int(gradient is not None and gradient.fused),
             "VOXEL_SIGNED": int(storage["type"] == "short"),
-            "SHININESS_INT": shininess_define(settings.shading.shininess)}
+            "SHININESS_INT": shininess_define(settings.shading.shininess), "LUT_SPAN": int(table_span)}
 
 
 class DenseInputs(NamedTuple):
@@ -257,12 +258,13 @@ def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tup
 
 
 def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None,
-                gradient_units: float = 1.0, macrocell_log2: int = 0) -> np.ndarray:
+                gradient_units: float = 1.0, macrocell_log2: int = 0, *, table: np.ndarray) -> np.ndarray:
     """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``).
 
     ``gradient_units`` turns the gradient's raw differences into differences of 0..1 values: 1 for six
     trilinear reads (already 0..1), the value scale for a gradient volume of raw integer differences.
     ``macrocell_log2``: bricks per macrocell edge as a power of two (0: the macrocell is the brick).
+    ``table``: the step table the kernels classify with, whose visible span they test first.
     """
     x0, y0, rw, rh = rect
     params = np.zeros((), dtype=PARAMS_DTYPE)
@@ -280,6 +282,7 @@ def make_params(volume, basis, settings: RenderSettings, scale: float, offset: f
     spacing = np.asarray(volume.spacing, np.float32)
     params["grad"][:3] = np.float32(volume.min_spacing) / (np.float32(2.0) * spacing) * np.float32(gradient_units)
     params["image"] = (settings.width, settings.height, x0, y0)
+    params["span"][:2] = visible_span(table)
     if volume.layout == "sparse":
         params["rect"] = (rw, rh, 8, 0)
         params["lead"] = (*volume.lead, 0)
@@ -343,13 +346,18 @@ class Renderer:
         ``lanes``); default what ``bench/drivers.py`` measured for the driver
         (:func:`~.devices.preferred_packet`), one row where it measured nothing.  Every shape gives
         the same image; ignored with one ray per work-item.
+    table_span : bool
+        Classify a packet from the table only when one of its lanes lies inside the table's visible
+        span (:func:`~..transfer.visible_span`; the same image).  Off: every sample reads the table,
+        to measure what the test saves.
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
                  programs: ProgramCache = PROGRAMS, footprint: bool = True, compact_storage: bool | None = None,
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
                  gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None,
-                 packet_rows: int | None = None, fused_records: bool | Collection[str] | None = None) -> None:
+                 packet_rows: int | None = None, fused_records: bool | Collection[str] | None = None,
+                 table_span: bool = True) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -372,6 +380,7 @@ class Renderer:
         self.gradient_volume = gradient_volume
         self.fused_records = fused_records
         self.macrocell_log2 = MACROCELL_LOG2 if macrocells else 0
+        self.table_span = table_span
         # One ray per work-item has no packet to delay within: the work-group votes (delay_group.cl)
         self.group_vote = self.lanes == 1 and not sequential
         if self.group_vote:
@@ -700,10 +709,10 @@ class Renderer:
                 notes.append(grad_plan.reason)
         params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims,
                              gradient_units=grad_plan.unit_scale(scale) if grad_buf is not None else 1.0,
-                             macrocell_log2=self.macrocell_log2)
+                             macrocell_log2=self.macrocell_log2, table=table)
 
         defines = kernel_defines(storage, grad_plan if grad_buf is not None else None, settings, self.lanes, sparse,
-                                 self.packet_rows)
+                                 self.packet_rows, self.table_span)
         kernel_variant = choice.variant if choice else variant
         source, local_size = SOURCES[kernel_variant], self.local_size
         if kernel_variant == "DELAY":

@@ -118,11 +118,12 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
         if diagonal / dt > settings.max_steps:
             raise SettingsError(f"step {settings.step} voxel needs up to {diagonal / dt:.0f} samples per ray in "
                                 f"'{volume.name}', above the limit of {settings.max_steps}: use a larger step")
-        params[v] = make_params(volume, basis, settings, 1.0, 0.0, rect)
+        params[v] = make_params(volume, basis, settings, 1.0, 0.0, rect, table=tables[v])
         params[v]["forward"][3] = item.world_per_local
         params[v]["bricks"][0] = packed["offsets"][v]
     defines = {"VOXEL_T": "float", "VOXEL_FLOAT": 1, "VOXEL_WINDOWED": 0, "LAYOUT_SPARSE": 1, "LUT_SIZE": LUT_SIZE,
-               "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": 1, "MAX_VOLUMES": MAX_VOLUMES}
+               "TVS_TEST_VALUE": int(settings.tvs_test == "value"), "LANES": 1, "MAX_VOLUMES": MAX_VOLUMES,
+               "LUT_SPAN": int(renderer.table_span)}
     built = renderer.programs.get(renderer.context, "scene.cl", defines, kernel_name="render_scene")
     _x0, _y0, rw, rh = rect
     out_buf, count_buf = renderer._output_buffers(settings.width, settings.height, rw, rh)
