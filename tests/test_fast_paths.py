@@ -644,7 +644,9 @@ for layout, variant, rows in cases:
 # 16-bit values in fused records: each lane's eight corner records are loaded into the Grid
 ct = phantoms.abdomen_like(24)
 tf, cam = preset_for(ct), Camera.orbit_volume(ct)
-fused = [Renderer(device, lanes=n, packet_rows=rows, fused_records=True) for n, rows in ((8, 2), (16, 4))]
+# compact storage as asked: float32, which cpu_drivers.json may choose for 16-bit volumes, has no records to fuse
+fused = [Renderer(device, lanes=n, packet_rows=rows, fused_records=True, compact_storage=True)
+         for n, rows in ((8, 2), (16, 4))]
 settings = RenderSettings(width=37, height=29, step=0.5)
 for variant in ("BVR", "FAST"):
     a, b = (r.render(ct, tf, cam, settings, variant) for r in fused)
