@@ -171,7 +171,10 @@ def limit_md(li: dict, single: dict | None) -> str:
                   ("A sample that is shaded costs its read, its classification, a gradient read and the lighting; "
                    "one that is not, the first two. A variant that shades a share f of its samples can therefore "
                    "reach at most limit read / (read + classify + f (gradient + lighting)) of the limit per sample "
-                   "taken: its cap below. BVR, ERT and ESS shade every sample (f = 1)."), ""]
+                   "taken: its cap below. BVR, ERT and ESS shade every sample (f = 1). The classification is "
+                   "the variants': a packet with no lane inside the table's visible span skips the lookup, so "
+                   "its cost is measured on BVR's samples, and the caps of FAST and AUTO, whose samples lie in "
+                   "visible bricks and more often inside the span, are a little high."), ""]
         shaped = [v for v in ladders if len(v["ladder"].get("reads") or []) > 1]
         if shaped:
             def read_cell(ladder: dict, r: dict) -> str:

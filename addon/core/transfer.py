@@ -167,7 +167,6 @@ class TransferFunction:
         return cls.from_dict(obj)
 
 
-
 def visible_span(table: np.ndarray) -> tuple[float, float]:
     """The table positions ``[lo, hi)`` outside which classification gives an optical depth of exactly 0.
 
@@ -203,6 +202,7 @@ def visible_span(table: np.ndarray) -> tuple[float, float]:
     lo = float(first - 1) if first >= 2 else -np.inf
     hi = float(last + 1) if last <= size - 3 else np.inf
     return lo, hi
+
 
 # ---------------------------------------------------------------------- presets
 # Values follow the usual CT windows (bone from ~200 HU, soft tissue -100..300 HU,
