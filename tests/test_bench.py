@@ -87,7 +87,7 @@ def test_leaveout_switches_include_the_gradient_volume_macrocells_and_the_table_
         assert jumps[True] <= jumps[False]  # fewer jumps, or none to make on --quick's tiny volumes
         span = vol["table_span"]
         variants = {r["variant"] for r in vol["macrocells"]}
-        assert {(r["on"], r["variant"]) for r in span} == {(on, v) for on in (True, False) for v in variants}
+        assert {(r["on"], r["variant"]) for r in span} == {(state, v) for state in (True, False) for v in variants}
         assert all(r["parallel_s"] > 0 for r in span)
     text = (quick_run / "leaveout.md").read_text()
     assert "| table span | on | FAST |" in text and "| table span | off | FAST |" in text
