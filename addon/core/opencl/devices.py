@@ -263,8 +263,8 @@ def measured_cpu_drivers(path: Path | None = None, device=None) -> dict:
 
     The file holds one entry per CPU model it was measured on (``machines``), because the choices differ
     between them: for the 8-bit engine CT on Intel's driver (FAST and AUTO), the Intel Xeon (AVX-512)
-    measured fused records x1.12 faster than separate ones and float32 storage x6.8 slower than compact,
-    where the AMD EPYC (AVX2) measured fused records x1.00 and float32 x1.26 faster.  The entry whose
+    measured float32 storage x6.8 slower than compact, where one run on the AMD EPYC (AVX2) measured it
+    x1.26 faster (the README has each machine's latest).  The entry whose
     ``cpu`` is ``device``'s (:func:`cpu_model`) is returned; on a CPU none was measured on, the first
     entry, marked ``matched: False`` with the ``asked_cpu`` (the reasons then say so).  A file of one
     machine's choice without ``machines`` is that choice.
