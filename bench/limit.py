@@ -18,6 +18,11 @@ apart at most.  With those costs :func:`fractions` gives every variant the fract
 its own mix of samples allows (``cap``: ``taken`` samples read and classified, ``shaded`` of them
 also given a gradient and lit); what the variant loses below its cap is its own overhead (brick
 tests and jumps, lanes waiting in packets, each ray's setup, the loop).
+
+The ladder also runs its last rung with the trilinear interpolant's own gradient (``-DGRADIENT_CELL``,
+from the eight corners the sample read): no gradient read at all.  That is not the model's gradient
+(it follows the voxels' noise), so no variant uses it; its time says what the gradient's reads cost,
+and its image's error against BVR's what leaving them out would do.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import numpy as np
 
 from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
+from addon.core.metrics import image_error
 from addon.core.opencl.programs import PROGRAMS, launch
 from addon.core.opencl.renderer import Renderer, choose_storage, kernel_defines, make_params, packet_global_size
 from addon.core.settings import RenderSettings
@@ -159,7 +165,10 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         (the variants' shape), ``samples``, ``lanes``, ``gradient`` (its storage, or why
         none), ``build_options`` of the last rung, ``image`` (rung 3's, for the tests), ``renders`` (per
         variant: ``parallel_s`` median kernel seconds, ``kernel_all_s``, ``samples_taken``,
-        ``samples_shaded``, ``lane_use``, ``build_options``).
+        ``samples_shaded``, ``lane_use``, ``build_options``), ``cell_gradient`` (rung 3 with the
+        interpolant's own gradient: ``kernel_s``, ``kernel_all_s``, ``ns_per_sample``, ``speedup`` over
+        rung 3, ``cap``: the limit over it, which is BVR's cap with it, ``error`` of its image against
+        rung 3's, ``build_options``, ``image``, ``gradient_ns``: its gradient's cost per sample).
     """
     cl = renderer.cl
     ctx, queue, local = renderer.context, renderer.queue, renderer.local_size
@@ -188,6 +197,14 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         return built
 
     kernels = [build(stage, shape) for stage in range(len(STAGES))]
+    # rung 3 again with the trilinear interpolant's own gradient (dense.h's GRADIENT_CELL): no gradient read
+    # at all, so the difference is what the gradient's reads cost, and the image says what leaving them out
+    # would do (the values alone: the cell's corners come from the sample's read)
+    cell_options = {**defines, "STAGE": len(STAGES) - 1, "PACKET_ROWS": shape, "GRADIENT_VOLUME": 0,
+                    "GRADIENT_FUSED": 0, "GRAD_T": "float4", "GRAD_PACKED": 0, "GRAD_INT": 0, "GRADIENT_CELL": 1}
+    cell = renderer.programs.get(ctx, "sample_only.cl", cell_options, kernel_name="sample_only")
+    cell.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters, inputs.index)
+    cell_times: list[float] = []
     global_size = packet_global_size(rw, rh, int(lanes), shape, local)
     # rung 0 at the other packet shapes too: a shape that speeds the variants' shading can slow the bare
     # read (measured: 8x1 reads 20% faster than 4x2 on PoCL), and the limit is the fastest read
@@ -210,6 +227,9 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
             seconds = launch(cl, queue, built.kernel, size, local)
             if r:
                 read_times[n].append(seconds)
+        seconds = launch(cl, queue, cell.kernel, global_size, local)
+        if r:
+            cell_times.append(seconds)
         for variant in variants:
             res = renderer.render(volume, tf, camera, settings, variant)
             row = renders.setdefault(variant, {"kernel_all_s": []})
@@ -221,6 +241,10 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
         row["parallel_s"] = statistics.median(row["kernel_all_s"])
     image = np.empty((settings.height, settings.width, 4), dtype=np.float32)
     counts = np.empty((rh, rw, 4), dtype=np.int32)
+    cell_image = np.empty_like(image)
+    cl.enqueue_fill_buffer(queue, out, np.float32(0), 0, image.nbytes)
+    launch(cl, queue, cell.kernel, global_size, local)
+    cl.enqueue_copy(queue, cell_image, out)
     cl.enqueue_fill_buffer(queue, out, np.float32(0), 0, image.nbytes)
     launch(cl, queue, kernels[-1].kernel, global_size, local)
     cl.enqueue_copy(queue, image, out)
@@ -237,7 +261,16 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     if samples:  # a rung can measure below the one before it (noise): its step then costs nothing
         costs = {"read": ns[0], "classify": max(ns[1] - ns[0], 0.0), "gradient": max(ns[2] - ns[1], 0.0),
                  "lighting": max(ns[3] - ns[2], 0.0), "fastest_read": read_s[fastest] / samples * 1e9}
+    cell_s = statistics.median(cell_times)
+    cell_row = {"kernel_s": cell_s, "kernel_all_s": cell_times, "ns_per_sample": cell_s / samples * 1e9 if samples else None,
+                "speedup": medians[-1] / cell_s if cell_s else None,
+                # BVR's cap with it: every sample read, classified, lit and composited, none re-read
+                "cap": read_s[fastest] / cell_s if cell_s else None,
+                "error": image_error(cell_image, image), "build_options": list(cell.options), "image": cell_image,
+                # its gradient's own cost: the rung less the read, the classification and the lighting
+                "gradient_ns": (max(cell_s / samples * 1e9 - ns[1] - costs["lighting"], 0.0) if costs else None)}
     return {"stages": rows, "costs_ns": costs, "samples": samples, "lanes": int(lanes), "rounds": rounds,
+            "cell_gradient": cell_row,
             "packet_rows": shape,
             "reads": [{"packet_rows": n, "reads": src, "kernel_s": t, "kernel_all_s": read_times.get((n, src), times[0]),
                        "variants_shape": (n, src) == (shape, own)} for (n, src), t in sorted(read_s.items())],

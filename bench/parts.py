@@ -141,6 +141,7 @@ def limit(plan: Plan, out: Path, device) -> dict:
         ladder = stage_ladder(par, bv.volume, preset_for(bv.volume), cam, settings, par.lanes,
                               rounds=plan.limit_repeats, variants=tuple(CHOICES))
         ladder.pop("image")
+        ladder["cell_gradient"].pop("image")
         limit_per_s = ladder["samples"] / ladder["limit_s"]  # the fastest bare read of any packet shape
         runs = [{"volume": bv.name, "variant": name, **row} for name, row in ladder["renders"].items()]
         per_volume.append({"volume": bv.name, "modes": modes, "best": best, "sequential": sequential,

@@ -9,6 +9,7 @@ from __future__ import annotations
 from addon.core.settings import VARIANTS
 
 from .leaveout import SWITCHES
+from .limit import cap
 from .machine import header
 from .report_compare import compare_md
 from .report_tables import _f, _table
@@ -29,8 +30,15 @@ def _limit_why(f: dict, ladder: dict | None) -> str:
     verdict = ("so half is out of reach for its mix of samples" if f["cap"] < 0.5 else
                "so half is within its mix of samples; its own overhead (brick tests and jumps, waiting lanes, each "
                "ray's setup, the loop) loses the rest")
+    cell = (ladder or {}).get("cell_gradient") or {}
+    without = ""
+    if f["cap"] < 0.5 and cell.get("gradient_ns") is not None and cell.get("error"):
+        freed = cap({**costs, "gradient": cell["gradient_ns"]}, f["samples_taken"], f["samples_shaded"])
+        without = (f"; without the gradient's reads (the trilinear interpolant's own gradient, not the model's: "
+                   f"image RMSE {cell['error']['rmse']:.3f} against BVR's) the cap would be {freed:.2f}")
     return (f"; {shaded:.0%} of its samples are shaded, and at the stage ladder's costs ({steps}) that mix caps it "
-            f"at {f['cap']:.2f}, {verdict}; it reaches {f['fraction_per_sample'] / f['cap']:.0%} of its cap{busy}")
+            f"at {f['cap']:.2f}, {verdict}; it reaches {f['fraction_per_sample'] / f['cap']:.0%} of its cap{busy}"
+            f"{without}")
 
 
 def _runs(t1: dict | None) -> dict:

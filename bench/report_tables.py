@@ -175,6 +175,25 @@ def limit_md(li: dict, single: dict | None) -> str:
                    "the variants': a packet with no lane inside the table's visible span skips the lookup, so "
                    "its cost is measured on BVR's samples, and the caps of FAST and AUTO, whose samples lie in "
                    "visible bricks and more often inside the span, are a little high."), ""]
+        celled = [v for v in ladders if v["ladder"].get("cell_gradient")]
+        if celled:
+            def cell_row(v: dict) -> list:
+                ladder, c = v["ladder"], v["ladder"]["cell_gradient"]
+                costs = ladder["costs_ns"]
+                return [v["volume"], _f(ladder["stages"][-1]["ns_per_sample"], 2), _f(c["ns_per_sample"], 2),
+                        f"x{c['speedup']:.2f}", _f(costs["gradient"], 2), _f(c.get("gradient_ns"), 2),
+                        _f(cap(costs, 1, 1), 3), _f(c["cap"], 3), _f(c["error"]["rmse"], 4),
+                        _f(c["error"]["max_abs_error"], 3)]
+
+            parts += [("What the gradient's reads cost: rung 3 again with the trilinear interpolant's own gradient "
+                       "(`-DGRADIENT_CELL=1`, from the eight corners the sample read, no gradient read at all). It "
+                       "is not the model's gradient: one-sided within a cell where central differences span two "
+                       "voxels, it follows the voxels' noise, so no variant uses it. Its time is what BVR's work "
+                       "would cost without the gradient's reads, and its image's error against BVR's is what "
+                       "leaving them out would do to the picture (same opacity; only the lighting moves)."), "",
+                      _table(["volume", "BVR's work ns", "with its own gradient ns", "faster", "gradient read ns",
+                              "own gradient ns", "BVR's cap", "cap with it", "image RMSE", "max error"],
+                             [cell_row(v) for v in celled]), ""]
         shaped = [v for v in ladders if len(v["ladder"].get("reads") or []) > 1]
         if shaped:
             def read_cell(ladder: dict, r: dict) -> str:

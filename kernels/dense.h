@@ -11,6 +11,9 @@
 #if GRADIENT_FUSED && !(GRADIENT_VOLUME && GRAD_INT && defined(__ENDIAN_LITTLE__))
 #error "GRADIENT_FUSED needs a short4 gradient volume on a little-endian device"
 #endif
+#if GRADIENT_CELL && (GRADIENT_VOLUME || GRADIENT_FUSED)
+#error "GRADIENT_CELL reads no gradient volume"
+#endif
 
 /* Where the voxels are.  index is unused here (the host passes one int); grad is the gradient
  * volume when GRADIENT_VOLUME (one unused element otherwise).  With fused records the Grid also
@@ -21,6 +24,9 @@ typedef struct {
     __global const GRAD_T *grad;
 #if GRADIENT_FUSED
     vi lo[8], hi[8];   /* per corner (sample_packet's order): (gx | gy << 16, gz | value << 16) */
+#endif
+#if GRADIENT_CELL
+    vf corner[8];      /* the last sample's eight corner values (to_unit's), for its cell's own gradient */
 #endif
 } Grid;
 
@@ -104,6 +110,10 @@ VR_INLINE vf sample_packet(Grid *G, const Params *P, vf x, vf y, vf z)
     vf c010 = gather(vol, P, b + q.sy), c110 = gather(vol, P, b + q.sy + q.sx);
     vf c001 = gather(vol, P, b + q.sz), c101 = gather(vol, P, b + q.sz + q.sx);
     vf c011 = gather(vol, P, b + q.sz + q.sy), c111 = gather(vol, P, b + q.sz + q.sy + q.sx);
+#if GRADIENT_CELL
+    G->corner[0] = c000; G->corner[1] = c100; G->corner[2] = c010; G->corner[3] = c110;
+    G->corner[4] = c001; G->corner[5] = c101; G->corner[6] = c011; G->corner[7] = c111;
+#endif
     return FINISH_UNIT(trilerp(c000, c100, c010, c110, c001, c101, c011, c111, &q), P);
 #endif
 }
@@ -173,7 +183,35 @@ VR_INLINE vf border_share(vf a, int n)
  * float rounding), and border_share restores their clamp in the outer half voxel. */
 VR_INLINE void gradient_packet(Grid *G, const Params *P, vf x, vf y, vf z, vf *gx, vf *gy, vf *gz)
 {
-#if GRADIENT_VOLUME
+#if GRADIENT_CELL
+    /* Not the model's gradient: the gradient of the trilinear interpolant itself, from the eight
+     * corners the sample at this point just read (every variant shades a lane at the point of its
+     * last sample_packet), so no read at all.  It is one-sided within a cell where central differences
+     * span two, so it follows the voxels' noise; only bench/limit.py builds it, to measure what the
+     * gradient's reads cost and what leaving them out does to the image.  Outside the outer voxel
+     * centres the clamped read is flat along that axis. */
+    Cell q = cell_packet(P, x, y, z);
+    const vf *c = G->corner;
+    vf ex0 = c[1] - c[0], ex1 = c[3] - c[2], ex2 = c[5] - c[4], ex3 = c[7] - c[6];   /* along x */
+    vf ey0 = c[2] - c[0], ey1 = c[3] - c[1], ey2 = c[6] - c[4], ey3 = c[7] - c[5];   /* along y */
+    vf ez0 = c[4] - c[0], ez1 = c[5] - c[1], ez2 = c[6] - c[2], ez3 = c[7] - c[3];   /* along z */
+    vf dx0 = ex0 + (ex1 - ex0) * q.wy, dx1 = ex2 + (ex3 - ex2) * q.wy;
+    vf dy0 = ey0 + (ey1 - ey0) * q.wx, dy1 = ey2 + (ey3 - ey2) * q.wx;
+    vf dz0 = ez0 + (ez1 - ez0) * q.wx, dz1 = ez2 + (ez3 - ez2) * q.wx;
+#if VOXEL_FLOAT || VOXEL_WINDOWED
+    float slope = 1.0f;
+#else
+    float slope = P->misc.z;   /* FINISH_UNIT's: raw units to 0..1 */
+#endif
+    /* d/dx per index unit, to per smallest voxel in world space: the six reads' central difference
+     * (s(x + 1) - s(x - 1)) spacing.w / (2 spacing.x) of a linear field */
+    vi inx = MASK(x >= 0.0f) & MASK(x <= (float)(P->dims.x - 1));
+    vi iny = MASK(y >= 0.0f) & MASK(y <= (float)(P->dims.y - 1));
+    vi inz = MASK(z >= 0.0f) & MASK(z <= (float)(P->dims.z - 1));
+    *gx = inx ? (dx0 + (dx1 - dx0) * q.wz) * (slope * P->spacing.w / P->spacing.x) : F0;
+    *gy = iny ? (dy0 + (dy1 - dy0) * q.wz) * (slope * P->spacing.w / P->spacing.y) : F0;
+    *gz = inz ? (dz0 + (dz1 - dz0) * q.wy) * (slope * P->spacing.w / P->spacing.z) : F0;
+#elif GRADIENT_VOLUME
     Cell q = cell_packet(P, x, y, z);
 #if GRADIENT_FUSED
     /* The records of the sample at this point are still in the Grid: every variant shades a lane

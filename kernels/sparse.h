@@ -12,6 +12,10 @@
 #ifndef SPARSE_H
 #define SPARSE_H
 
+#if GRADIENT_CELL
+#error "GRADIENT_CELL is built for the dense layout only (bench/limit.py's ladder)"
+#endif
+
 typedef struct {
     __global const VOXEL_T *vol;  /* slots of 9^3 values */
     __global const int *index;    /* top table, then blocks */

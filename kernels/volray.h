@@ -19,6 +19,8 @@
  *                                       differences of 0..1 values (float4)
  *   -DGRADIENT_FUSED=0|1                1 (short4 only): each record's w holds the voxel's raw value, so a
  *                                       sample reads the records and its shading reuses them (dense.h)
+ *   -DGRADIENT_CELL=0|1                 1: the trilinear interpolant's own gradient, from the sample's corners
+ *                                       (dense.h; bench/limit.py only: not the model's gradient)
  *   -DVOXEL_SIGNED=0|1                  1: VOXEL_T is signed (how a fused record's value is unpacked)
  *   -DSHININESS_INT=0|n                 n > 0: the specular power is that integer, taken by squaring (no pow)
  *   -DLUT_SPAN=0|1                      1: a packet outside the table's visible span skips the lookup (lanes.h)
@@ -66,6 +68,9 @@
 #endif
 #ifndef VOXEL_SIGNED
 #define VOXEL_SIGNED 0
+#endif
+#ifndef GRADIENT_CELL
+#define GRADIENT_CELL 0
 #endif
 #ifndef SHININESS_INT
 #define SHININESS_INT 0

@@ -268,6 +268,42 @@ def test_stage_ladder_top_rung_is_bvr(case: str):
     assert sources == {(n, "values") for n in shapes} | ({(ladder["packet_rows"], "records")} if fused else set())
 
 
+def test_the_cell_gradient_rung_reads_no_gradient_and_says_what_that_changes():
+    """The ladder's extra rung shades with the trilinear interpolant's own gradient: on a linear field,
+    away from the faces, that is the central differences' gradient, so the image is BVR's; on a curved
+    shell it is not, and the rung's error against BVR's image says so."""
+    from addon.core.camera import Camera
+    from addon.core.opencl.devices import choose_device
+    from addon.core.opencl.renderer import Renderer
+    from addon.core.settings import RenderSettings
+    from addon.core.transfer import TransferFunction
+    from addon.core.volume import Volume
+    from bench.limit import stage_ladder
+    from tests.volumes import TF, shell
+
+    n = 24
+    ramp = np.broadcast_to(np.arange(n, dtype=np.float32) / (n - 1), (n, n, n)).copy()  # v = x / (n - 1)
+    # visible only between 0.3 and 0.7: every sample with depth lies two voxels or more inside the x faces,
+    # where central differences of a linear field are its slope
+    middle = TransferFunction(points=((0.0, 1, 1, 1, 0), (0.3, 1, 1, 1, 0), (0.35, 1.0, 0.6, 0.3, 0.4),
+                                      (0.65, 1.0, 0.6, 0.3, 0.4), (0.7, 1, 1, 1, 0), (1.0, 1, 1, 1, 0)))
+    renderer = Renderer(choose_device().device, compact_storage=True)
+    settings = RenderSettings(width=40, height=32, step=0.5)
+    for volume, tf, same in ((Volume(ramp, name="ramp"), middle, True), (shell(24), TF, False)):
+        camera = Camera.orbit_volume(volume, 35.0, 25.0)
+        ladder = stage_ladder(renderer, volume, tf, camera, settings, renderer.lanes, rounds=1)
+        cell = ladder["cell_gradient"]
+        assert "-DGRADIENT_CELL=1" in cell["build_options"] and "-DGRADIENT_VOLUME=0" in cell["build_options"]
+        assert cell["ns_per_sample"] > 0 and cell["speedup"] > 0 and cell["cap"] > 0
+        assert np.abs(ladder["image"][..., 3]).max() > 0.1  # something was seen and lit
+        # the same opacity either way: only the lighting moves
+        assert np.abs(cell["image"][..., 3] - ladder["image"][..., 3]).max() <= 1e-6
+        if same:
+            assert cell["error"]["max_abs_error"] <= 1e-5
+        else:
+            assert cell["error"]["rmse"] > 1e-3
+
+
 def test_cap_follows_the_share_shaded():
     from bench.limit import cap
 
@@ -291,8 +327,13 @@ def test_limit_part_measures_the_stage_ladder(quick_run: Path):
         assert ladder["lanes"] == limit["devices"]["parallel"]["lanes"]  # the variants' lanes
         for f in vol["fractions"]:
             assert f["cap"] == pytest.approx(cap(ladder["costs_ns"], f["samples_taken"], f["samples_shaded"]))
+        cell = ladder["cell_gradient"]  # what the gradient's reads cost, and what leaving them out does
+        assert "-DGRADIENT_CELL=1" in cell["build_options"] and cell["kernel_s"] > 0 and "image" not in cell
+        assert cell["cap"] == pytest.approx(ladder["limit_s"] / cell["kernel_s"])
+        assert cell["error"]["rmse"] > 0
     md = (quick_run / "limit.md").read_text()
     assert "the stage ladder" in md and "| cap | of cap |" in md
+    assert "What the gradient's reads cost" in md and "| with its own gradient ns |" in md
     columns, rows = limit["devices"]["parallel"]["packet"]  # the shape the variants and the ladder ran
     assert f"Packets of {columns}x{rows} pixels: " in md
     if columns * rows > 1:  # packets: the bare read was timed at every shape, and the limit is the fastest
@@ -300,3 +341,79 @@ def test_limit_part_measures_the_stage_ladder(quick_run: Path):
     targets = json.loads((quick_run / "targets.json").read_text())
     missed = [t for t in targets if "trilinear limit" in t["target"] and not t["met"]]
     assert all("caps it at" in t["detail"] for t in missed)
+
+
+CELL_GRADIENT_SOURCE = """
+#include "lanes.h"
+__kernel void cell(__global const VOXEL_T *vol, const Params P_in, __global const float *p, __global float *g)
+{
+    const Params PP = P_in;
+    Grid G = grid_init(vol, 0, 0);
+    int at = get_global_id(0) * LANES;
+    uvf x, y, z, gx, gy, gz;
+    for (int l = 0; l < LANES; ++l) { x.a[l] = p[3 * (at + l)]; y.a[l] = p[3 * (at + l) + 1]; z.a[l] = p[3 * (at + l) + 2]; }
+    sample_packet(&G, &PP, x.v, y.v, z.v);
+    gradient_packet(&G, &PP, x.v, y.v, z.v, &gx.v, &gy.v, &gz.v);
+    for (int l = 0; l < LANES; ++l) { g[3 * (at + l)] = gx.a[l]; g[3 * (at + l) + 1] = gy.a[l]; g[3 * (at + l) + 2] = gz.a[l]; }
+}
+"""
+
+
+def _interpolant_gradient(data: np.ndarray, points: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+    """float64: the gradient of the clamp-to-edge trilinear interpolant of ``data`` ([z, y, x]) at index points
+    (x, y, z), per smallest voxel in world space (0 along an axis where the point lies outside the centres)."""
+    n = np.array(data.shape[::-1])
+    q = np.clip(points, 0, n - 1)
+    i = np.floor(q).astype(int)
+    w = q - i
+    out = np.zeros_like(points)
+    for axis in range(3):
+        total = np.zeros(len(points))
+        for corner in range(8):
+            bits = [(corner >> a) & 1 for a in range(3)]
+            idx = np.minimum(i + np.array(bits), n - 1)  # the clamp: at the last centre the cell is flat
+            value = data[idx[:, 2], idx[:, 1], idx[:, 0]].astype(np.float64)
+            weight = np.ones(len(points))
+            for a in range(3):
+                weight *= (1 if bits[a] else -1) if a == axis else np.where(bits[a], w[:, a], 1 - w[:, a])
+            total += weight * value
+        inside = (points[:, axis] >= 0) & (points[:, axis] <= n[axis] - 1)
+        out[:, axis] = np.where(inside, total * spacing.min() / spacing[axis], 0.0)
+    return out
+
+
+@pytest.mark.parametrize("lanes", [1, 8])
+def test_the_cell_gradient_is_the_interpolants_own(lanes):
+    """dense.h's GRADIENT_CELL against a float64 model of the trilinear interpolant's derivative, at points
+    all over the box and beyond its outer voxel centres, on anisotropic voxels."""
+    from addon.core.opencl.devices import choose_device, import_pyopencl
+    from addon.core.opencl.programs import KERNEL_DIR
+    from addon.core.opencl.renderer import PARAMS_DTYPE
+
+    cl = import_pyopencl()
+    rng = np.random.default_rng(5)
+    data = rng.random((7, 9, 11)).astype(np.float32)  # [z, y, x]
+    spacing = np.array([1.0, 0.5, 2.0])
+    points = rng.uniform(-0.5, np.array(data.shape[::-1]) - 0.5, (4096, 3))  # the box, faces to faces
+    points = np.concatenate([[[0, 0, 0], [10, 8, 6], [9.999, 7.5, 5.25], [-0.4, 8.4, 3]], points])
+    points = points[: len(points) - len(points) % 8].astype(np.float32)
+    params = np.zeros((), PARAMS_DTYPE)
+    params["dims"] = (*data.shape[::-1], 0)
+    params["spacing"] = (*spacing, spacing.min())
+    params["misc"] = (0.0, 0.0, 1.0, 0.0)
+    context = cl.Context([choose_device().device])
+    queue = cl.CommandQueue(context)
+    options = [f"-DLANES={lanes}", "-DGRADIENT_CELL=1", "-DVOXEL_T=float", "-DVOXEL_FLOAT=1", "-I", str(KERNEL_DIR)]
+    program = cl.Program(context, CELL_GRADIENT_SOURCE).build(options=options)
+    mf = cl.mem_flags
+    vol = cl.Buffer(context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
+    pts = cl.Buffer(context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=points)
+    got = np.empty_like(points)
+    out = cl.Buffer(context, mf.WRITE_ONLY, got.nbytes)
+    program.cell(queue, (len(points) // lanes,), None, vol, params, pts, out)
+    cl.enqueue_copy(queue, got, out)
+    queue.finish()
+    exact = _interpolant_gradient(data, points.astype(np.float64), spacing)
+    assert np.abs(got - exact).max() <= 1e-5, np.abs(got - exact).max(axis=1).argmax()
+    assert np.abs(exact).max() > 0.5  # a gradient with size, on every axis
+    assert (np.abs(exact) > 0.1).any(axis=0).all()
