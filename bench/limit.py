@@ -187,8 +187,8 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     defines = kernel_defines(inputs.storage, inputs.gradient, settings, lanes, packet_rows=shape,
                              table_span=getattr(renderer, "table_span", True))
 
-    def build(stage: int, rows: int, records: bool = True):
-        options = {**defines, "STAGE": stage, "PACKET_ROWS": rows}
+    def build(stage: int, rows: int, records: bool = True, base: dict = defines):
+        options = {**base, "STAGE": stage, "PACKET_ROWS": rows}
         if not records:
             options["GRADIENT_FUSED"] = 0
         built = renderer.programs.get(ctx, "sample_only.cl", options, kernel_name="sample_only")
@@ -200,10 +200,9 @@ def stage_ladder(renderer: Renderer, volume: Volume, tf: TransferFunction, camer
     # rung 3 again with the trilinear interpolant's own gradient (dense.h's GRADIENT_CELL): no gradient read
     # at all, so the difference is what the gradient's reads cost, and the image says what leaving them out
     # would do (the values alone: the cell's corners come from the sample's read)
-    cell_options = {**defines, "STAGE": len(STAGES) - 1, "PACKET_ROWS": shape, "GRADIENT_VOLUME": 0,
-                    "GRADIENT_FUSED": 0, "GRAD_T": "float4", "GRAD_PACKED": 0, "GRAD_INT": 0, "GRADIENT_CELL": 1}
-    cell = renderer.programs.get(ctx, "sample_only.cl", cell_options, kernel_name="sample_only")
-    cell.kernel.set_args(inputs.vol, inputs.index, inputs.lut, params, visible, out, counters, inputs.index)
+    no_gradient = kernel_defines(inputs.storage, None, settings, lanes, packet_rows=shape,
+                                 table_span=getattr(renderer, "table_span", True))
+    cell = build(len(STAGES) - 1, shape, base={**no_gradient, "GRADIENT_CELL": 1})
     cell_times: list[float] = []
     global_size = packet_global_size(rw, rh, int(lanes), shape, local)
     # rung 0 at the other packet shapes too: a shape that speeds the variants' shading can slow the bare
