@@ -200,6 +200,29 @@ def test_chunks_carry_the_boundary_pair(monkeypatch):
         agree(floats, exact=False, **opts)
 
 
+def test_unaligned_memory_is_read_from_an_aligned_copy(monkeypatch):
+    """An array that starts off the device's alignment (Intel's runtime would copy it at every launch)
+    is copied once to aligned memory, every chunk whose start is off it too, and no count changes."""
+    data = np.random.default_rng(11).integers(0, 256, (5, 7, 61)).astype(np.int16)
+    raw = np.empty(data.nbytes + 256, dtype=np.uint8)
+    start = (-raw.ctypes.data) % 128 + 2  # two bytes past a 128-byte boundary: int16-aligned, no more
+    unaligned = raw[start:start + data.nbytes].view(np.int16).reshape(data.shape)
+    unaligned[...] = data
+    aligned = evic_cl.aligned_copy(data, 128)
+    assert aligned.ctypes.data % 128 == 0 and np.array_equal(aligned, data)
+    cpu = bool(evic_cl._session(None, None)[2].type & evic_cl.import_pyopencl().device_type.CPU)
+    for opts in OPTIONS[:2]:
+        memory = agree(unaligned, **opts).options["host_memory"]
+        assert memory == ("read in place after a copy to 128-byte alignment (1 of 1 chunks)" if cpu
+                          else "copied to the device")
+        assert agree(aligned, **opts).options["host_memory"] == ("read in place" if cpu else "copied to the device")
+    monkeypatch.setattr(evic_cl, "MAX_CHUNK_BYTES", 402)  # 200-voxel chunks from voxel 199 on: 398 bytes apart
+    res = agree(aligned)
+    assert res.options["chunks"] == 11
+    if cpu:  # the first chunk starts aligned, the others (at voxel 200k - 1) do not
+        assert res.options["host_memory"] == "read in place after a copy to 128-byte alignment (10 of 11 chunks)"
+
+
 def test_contexts_and_programs_are_reused():
     data = np.arange(60, dtype=np.uint8).reshape(3, 4, 5)
     evic_opencl(data)

@@ -89,7 +89,8 @@ def evic_opencl(volume, *, intensities: str = "normalized", absolute: bool = Fal
     EvicResult
         ``options`` adds ``backend`` (``"opencl"``, or ``"numpy"`` with ``fallback`` saying why),
         ``device``, ``build_options``, ``arithmetic`` (``"int64-exact"`` or ``"float64"``),
-        ``storage`` (the dtype on the device) and ``chunks``.
+        ``storage`` (the dtype on the device), ``chunks`` and ``host_memory`` (how the device reads
+        the voxels: in place, in place after a copy to its alignment, or copied to the device).
     """
     if intensities not in INTENSITIES:
         raise SettingsError(f"EVIC intensities must be one of {', '.join(INTENSITIES)}; got {intensities!r}")
@@ -124,7 +125,7 @@ def evic_opencl(volume, *, intensities: str = "normalized", absolute: bool = Fal
         cut = total // count  # for integer diffs, diff > total / count <=> diff > floor(total / count)
         changes, _ = runner.pairs(False, 0.0, clip, cut, absolute, wrap_rows, nx)
         threshold = (total / count) * scale
-        options.update(arithmetic="int64-exact", build_options=runner.build_options)
+        options.update(arithmetic="int64-exact", build_options=runner.build_options, host_memory=runner.host_memory)
         return EvicResult(changes / slices, threshold, changes, slices, total_pairs, 0, 0, options)
 
     if not runner.fp64:
@@ -142,7 +143,7 @@ def evic_opencl(volume, *, intensities: str = "normalized", absolute: bool = Fal
             offset, scale, clip = actual
             total, count = runner.sums(True, offset, clip)[:2]
     nan_excluded = data.size - count
-    options.update(arithmetic="float64", build_options=runner.build_options)
+    options.update(arithmetic="float64", build_options=runner.build_options, host_memory=runner.host_memory)
     if count == 0:
         return EvicResult(0.0, float("nan"), 0, slices, 0, nan_excluded, 0, options)
     cut = total / count
@@ -188,6 +189,8 @@ class _Runner:
         limit = max(1, min(MAX_CHUNK_BYTES, int(device.max_mem_alloc_size)) // flat.itemsize - 1)
         self.chunks = [(z, min(z + limit, flat.size)) for z in range(0, flat.size, limit)]
         self.build_options: list[str] = []
+        self._parts: list[np.ndarray] | None = None
+        self.host_memory = "copied to the device" if not self.cpu else "read in place"
 
     def _kernel(self, float_path: bool, name: str):
         ocl, lo, hi, diff, lane = STORAGE[self.flat.dtype]
@@ -202,14 +205,38 @@ class _Runner:
                 _KERNELS[key] = built.kernel if name == "evic_sums" else self.cl.Kernel(built.program, name)
             return _KERNELS[key]
 
+    def _host_parts(self) -> list[np.ndarray]:
+        """Each chunk's voxels as the device will read them, made once for all passes.
+
+        On a CPU device the kernel reads host memory in place (``USE_HOST_PTR``), but only memory
+        aligned to the device's ``CL_DEVICE_MEM_BASE_ADDR_ALIGN``: Intel's CPU runtime copies an
+        unaligned buffer at every launch instead.  numpy's large arrays start 16 bytes into a page,
+        so a volume read from a file nearly always is unaligned; there EVIC of the 8 MB engine CT
+        took 20 to 24 ms against 1.7 ms aligned (AMD EPYC, 2 cores; PoCL reads either in place).
+        An unaligned chunk is therefore copied once, here, into aligned memory.
+        """
+        if self._parts is None:
+            align = max(1, int(self.device.mem_base_addr_align) // 8) if self.cpu else 1
+            parts, copied = [], 0
+            for start, stop in self.chunks:
+                part = self.flat[max(start - 1, 0):stop]  # a later chunk carries the last voxel before it
+                if part.ctypes.data % align:
+                    part = aligned_copy(part, align)
+                    copied += 1
+                parts.append(part)
+            self._parts = parts
+            if copied:
+                self.host_memory = f"read in place after a copy to {align}-byte alignment ({copied} of {len(parts)} chunks)"
+                log.debug("EVIC: %s", self.host_memory)
+        return self._parts
+
     def _buffers(self):
         """Per chunk: (device buffer from voxel ``base``, voxels in it, index of its first own voxel)."""
         mf = self.cl.mem_flags
-        # On a CPU device the kernel reads the numpy memory in place; elsewhere it is copied over.
+        # On a CPU device the kernel reads the (aligned) host memory in place; elsewhere it is copied over.
         flags = mf.READ_ONLY | (mf.USE_HOST_PTR if self.cpu else mf.COPY_HOST_PTR)
-        for start, stop in self.chunks:
-            base = max(start - 1, 0)  # a later chunk carries the previous chunk's last voxel
-            part = self.flat[base:stop]
+        for (start, _), part in zip(self.chunks, self._host_parts()):
+            base = max(start - 1, 0)
             yield self.cl.Buffer(self.ctx, flags, hostbuf=part), base, part.size, start - base
 
     def _launch(self, kernel, n: int, args: list, outs: list[np.dtype]) -> list[np.ndarray]:
@@ -283,6 +310,15 @@ class _Runner:
             changes += int(c.sum())
             valid += int(v.sum())
         return changes, valid
+
+
+def aligned_copy(array: np.ndarray, align: int) -> np.ndarray:
+    """A C-contiguous copy of ``array`` whose data starts at a multiple of ``align`` bytes."""
+    raw = np.empty(array.nbytes + align, dtype=np.uint8)
+    start = (-raw.ctypes.data) % align
+    out = raw[start:start + array.nbytes].view(array.dtype).reshape(array.shape)
+    out[...] = array
+    return out
 
 
 def evic_on_device(volume, device_spec: str | None = None, **options) -> EvicResult:
