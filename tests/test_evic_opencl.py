@@ -210,6 +210,7 @@ def test_unaligned_memory_is_read_from_an_aligned_copy(monkeypatch):
     unaligned[...] = data
     aligned = evic_cl.aligned_copy(data, 128)
     assert aligned.ctypes.data % 128 == 0 and np.array_equal(aligned, data)
+    monkeypatch.setattr(evic_cl, "POCL_PLATFORM", "none")  # PoCL reads unaligned memory in place: test the copy
     cpu = bool(evic_cl._session(None, None)[2].type & evic_cl.import_pyopencl().device_type.CPU)
     for opts in OPTIONS[:2]:
         memory = agree(unaligned, **opts).options["host_memory"]
@@ -221,6 +222,8 @@ def test_unaligned_memory_is_read_from_an_aligned_copy(monkeypatch):
     assert res.options["chunks"] == 11
     if cpu:  # the first chunk starts aligned, the others (at voxel 200k - 1) do not
         assert res.options["host_memory"] == "read in place after a copy to 128-byte alignment (10 of 11 chunks)"
+    monkeypatch.setattr(evic_cl, "POCL_PLATFORM", evic_cl._session(None, None)[2].platform.name.strip())
+    assert agree(unaligned).options["host_memory"] == ("read in place" if cpu else "copied to the device")
 
 
 def test_contexts_and_programs_are_reused():

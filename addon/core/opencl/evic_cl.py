@@ -55,6 +55,8 @@ RUN_CPU = 4096
 RUN_OTHER = 256
 #: Work-group size (a power of two, reduced in local memory).
 WORK_GROUP = 64
+#: The platform that reads unaligned host memory in place (measured; see ``_Runner._host_parts``).
+POCL_PLATFORM = "Portable Computing Language"
 #: Largest device buffer per chunk; bigger volumes go in chunks that carry one voxel of overlap.
 MAX_CHUNK_BYTES = 1 << 30
 
@@ -208,15 +210,18 @@ class _Runner:
     def _host_parts(self) -> list[np.ndarray]:
         """Each chunk's voxels as the device will read them, made once for all passes.
 
-        On a CPU device the kernel reads host memory in place (``USE_HOST_PTR``), but only memory
-        aligned to the device's ``CL_DEVICE_MEM_BASE_ADDR_ALIGN``: Intel's CPU runtime copies an
-        unaligned buffer at every launch instead.  numpy's large arrays start 16 bytes into a page,
-        so a volume read from a file nearly always is unaligned; there EVIC of the 8 MB engine CT
-        took 20 to 24 ms against 1.7 ms aligned (AMD EPYC, 2 cores; PoCL reads either in place).
-        An unaligned chunk is therefore copied once, here, into aligned memory.
+        On a CPU device the kernel reads host memory in place (``USE_HOST_PTR``).  Intel's CPU
+        runtime does so only for memory aligned to the device's ``CL_DEVICE_MEM_BASE_ADDR_ALIGN``
+        (128 bytes) and copies an unaligned buffer at every launch instead; numpy's large arrays
+        start 16 bytes into a page, so a volume read from a file nearly always is unaligned.  There
+        EVIC of the 8 MB engine CT took 20 to 24 ms unaligned against 1.7 ms aligned (AMD EPYC, 2
+        cores).  PoCL reads either in place at the same speed, and a copy would only cost it time
+        (the abdomen CT's EVIC 1.4 ms -> 2.8 ms), so on every CPU driver but PoCL an unaligned chunk
+        is copied once, here, into aligned memory.
         """
         if self._parts is None:
-            align = max(1, int(self.device.mem_base_addr_align) // 8) if self.cpu else 1
+            pocl = self.device.platform.name.strip() == POCL_PLATFORM
+            align = max(1, int(self.device.mem_base_addr_align) // 8) if self.cpu and not pocl else 1
             parts, copied = [], 0
             for start, stop in self.chunks:
                 part = self.flat[max(start - 1, 0):stop]  # a later chunk carries the last voxel before it
