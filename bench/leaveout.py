@@ -10,6 +10,9 @@
   macrocells first (the jumps are counted).
 * Table span: ``Renderer(table_span=False)`` looks every sample up in the transfer function's
   table; the default skips the lookup for packets outside the table's visible span (the same image).
+* Visible bricks' box: ``Renderer(visible_box=False)`` walks ESS's and FAST's rays through the whole
+  box; the default cuts them to the box the visible bricks fill and launches only the rays of its
+  screen rectangle (the same samples and image; TVS marches the whole box either way).
 * Buffer reuse: a fresh renderer's first render (volume upload, brick tables,
   kernel build) against its second (nothing uploaded).
 * Transfer-function change: deriving brick visibility from the cached min/max
@@ -38,7 +41,8 @@ def _kernel(renderer, volume, tf, camera, settings, variant, repeats):
 
 
 #: The renderer switches :func:`switches` turns on and off.
-SWITCHES: tuple[str, ...] = ("footprint", "compact_storage", "gradient_volume", "macrocells", "table_span")
+SWITCHES: tuple[str, ...] = ("footprint", "compact_storage", "gradient_volume", "macrocells", "table_span",
+                             "visible_box")
 
 
 def switches(device, volume: Volume, settings: RenderSettings, variants=("FAST", "TVS"), repeats: int = 3) -> dict:

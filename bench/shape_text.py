@@ -155,7 +155,9 @@ def other_text(d: dict) -> list[str]:
                          f"compact, {cs[False]['parallel_s']:.3f} s float32).")
             for option, on_text, off_text in (("gradient_volume", "a gradient volume", "six reads"),
                                               ("macrocells", "macrocells", "bricks alone"),
-                                              ("table_span", "the table's span tested", "every sample looked up")):
+                                              ("table_span", "the table's span tested", "every sample looked up"),
+                                              ("visible_box", "rays cut to the visible bricks' box",
+                                               "the whole box walked")):
                 by = {(r["on"], r["variant"]): r for r in s.get(option, [])}
                 pairs = [(v, by[(True, v)], by[(False, v)]) for v in dict.fromkeys(r["variant"] for r in s.get(option, []))
                          if (True, v) in by and (False, v) in by]

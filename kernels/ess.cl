@@ -1,10 +1,12 @@
 /* ESS: BVR that jumps over bricks whose value range is invisible under the
- * transfer function (visible[] is derived on the host from min/max per brick). */
+ * transfer function (visible[] is derived on the host from min/max per brick),
+ * its rays cut first to the box the visible bricks fill (clip_packet). */
 #include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
     PACKET_PROLOGUE
+    i = clip_packet(P, &k);
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS

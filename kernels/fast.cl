@@ -1,11 +1,12 @@
-/* FAST: ERT + ESS + RBDV together, the variant users pick: jump invisible
- * bricks, skip shading of transparent samples with compositing factored out
+/* FAST: ERT + ESS + RBDV together, the variant users pick: cut rays to the
+ * visible bricks' box and jump invisible bricks, skip shading of transparent samples with compositing factored out
  * of the branch, and stop once the ray is opaque enough. */
 #include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)
 {
     PACKET_PROLOGUE
+    i = clip_packet(P, &k);
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS

@@ -231,6 +231,41 @@ VR_INLINE vi skip_packet(const Params *P, const Packet *k, const Region *r, vi i
     return m ? next : i;
 }
 
+/* Empty space skipping's first and last jumps, made before the loop: each lane's samples are cut
+ * to those inside the box of the visible bricks (P->clip_lo, clip_hi: index coordinates, from the
+ * host's visibility table).  Every sample outside that box lies in an invisible brick, which the
+ * loop would only have jumped, so the same samples are taken at the same positions (the ray keeps
+ * the volume box's t0) and the image does not change; what is saved is the walk through the empty
+ * margin around the visible part, a region test and a jump per brick or macrocell it crosses.  As
+ * in skip_packet, a thousandth of a step and a millionth of the distance are given back at both
+ * ends, so float rounding can only keep a sample, never cut one.  Returns each lane's first sample
+ * index; k->n becomes one past its last (0 for a ray that misses the box). */
+VR_INLINE vi clip_packet(const Params *P, Packet *k)
+{
+    vf tnear = F0, tfar = (vf)(INFINITY);
+    vi hit = slab_packet(k->ox, k->dx, P->clip_lo.x, P->clip_hi.x, &tnear, &tfar)
+           & slab_packet(k->oy, k->dy, P->clip_lo.y, P->clip_hi.y, &tnear, &tfar)
+           & slab_packet(k->oz, k->dz, P->clip_lo.z, P->clip_hi.z, &tnear, &tfar);
+    vi nan = MASK(tnear != tnear) | MASK(tfar != tfar);
+    hit &= MASK(tfar >= tnear);
+    float dt = P->origin.w, most = (float)P->dims.w;
+    vf margin = 1e-3f + 1e-6f * (tfar + k->t0) / dt;
+    /* sample i sits at t0 + (i + 1/2) dt: it is inside when a <= i <= b */
+    vf a = vmin(vmax((tnear - k->t0) / dt - 0.5f - margin, (vf)(-1.0f)), (vf)(most));
+    vf b = vmin(vmax((tfar - k->t0) / dt - 0.5f + margin, (vf)(-1.0f)), (vf)(most));
+    vi first = TO_VI(a);
+    first = TO_VF(first) < a ? first + 1 : first;   /* ceil (truncation is ceil below zero) */
+    vi last = TO_VI(b);
+    last = TO_VF(last) > b ? last - 1 : last;       /* floor (truncation is floor above zero) */
+    first = first < 0 ? V0 : first;
+    vi end = last + 1 > k->n ? k->n : last + 1;
+    end = end < first ? first : end;
+    end = nan ? k->n : (hit ? end : V0);            /* a NaN bound (a denormal direction): no cut */
+    first = nan ? V0 : (hit ? (first > end ? end : first) : V0);
+    k->n = end;
+    return first;
+}
+
 /* A classified packet: colour and optical depth per lane (zero for NaN). */
 typedef struct { vf r, g, b, tau; } Colour;
 

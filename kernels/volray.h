@@ -102,6 +102,9 @@ typedef struct {
     float4 grad;     /* xyz: gradient-volume units to the shading's gradient per smallest voxel, per axis */
     float4 span;     /* x, y: table positions f = s (LUT_SIZE - 1), [x, y) (+-inf: open), outside which a
                         sample's tau is 0 (classify_packet, LUT_SPAN); zw unused */
+    float4 clip_lo;  /* xyz: the box of the visible bricks in index coordinates, which empty space
+                        skipping rays start and end in (clip_packet); the whole box when none is cut */
+    float4 clip_hi;
 } Params;
 
 typedef struct {

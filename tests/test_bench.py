@@ -78,7 +78,7 @@ def test_drivers_part_renders_one_lane_only_for_the_variants_the_choice_compares
     assert d["choice"]["cases"] > 0 and "1" in next(iter(d["choice"]["drivers"].values()))["geomean_s"]
 
 
-def test_leaveout_switches_include_the_gradient_volume_macrocells_and_the_table_span(quick_run: Path):
+def test_leaveout_switches_include_the_gradient_volume_macrocells_the_table_span_and_the_visible_box(quick_run: Path):
     d = json.loads((quick_run / "leaveout.json").read_text())
     for vol in d["switches"]:
         on = {r["on"]: r for r in vol["gradient_volume"]}
@@ -89,8 +89,11 @@ def test_leaveout_switches_include_the_gradient_volume_macrocells_and_the_table_
         variants = {r["variant"] for r in vol["macrocells"]}
         assert {(r["on"], r["variant"]) for r in span} == {(state, v) for state in (True, False) for v in variants}
         assert all(r["parallel_s"] > 0 for r in span)
+        cut = {r["on"]: r for r in vol["visible_box"] if r["variant"] == "FAST"}
+        assert cut[True]["rays_launched"] <= cut[False]["rays_launched"]  # the same or fewer rays, never more
     text = (quick_run / "leaveout.md").read_text()
     assert "| table span | on | FAST |" in text and "| table span | off | FAST |" in text
+    assert "| visible box | on | FAST |" in text and "| visible box | off | FAST |" in text
 
 
 def test_sparse_part_sets_both_layouts_side_by_side(quick_run: Path):

@@ -4,6 +4,7 @@
   of its storages (packed 10-bit, short4, float4 of raw or of 0..1 values), at the box's faces, with NaN;
 * its fallback when it does not fit, and its reuse;
 * macrocells over the bricks: the same image with fewer jumps;
+* rays cut to the visible bricks' box: the same samples and image, fewer rays and jumps;
 * the specular power by squaring against ``pow``, and both against the float64 reference;
 * DELAY (iteration delaying) against RBDV at every threshold;
 * fused gradient records (values in the short4 records) against separate ones, and their measured choice;
@@ -17,7 +18,7 @@ import json
 import numpy as np
 import pytest
 
-from addon.core.bricks import macrocell_visible
+from addon.core.bricks import macrocell_visible, visible_box
 from addon.core.camera import Camera
 from addon.core.errors import SettingsError
 from addon.core.metrics import image_error
@@ -157,13 +158,83 @@ def test_macrocells_jump_further_for_the_same_image(device, variant):
     volume = shell(64, radius=0.12, thickness=2.0)  # a small ball in a large empty box
     camera = Camera.orbit_volume(volume, 30.0, 20.0)
     settings = S.with_(brick=4)
-    coarse = Renderer(device).render(volume, TF, camera, settings, variant)
-    bricks = Renderer(device, macrocells=False).render(volume, TF, camera, settings, variant)
+    # the visible bricks' box off: it would cut the empty space the macrocells are to jump
+    coarse = Renderer(device, visible_box=False).render(volume, TF, camera, settings, variant)
+    bricks = Renderer(device, macrocells=False, visible_box=False).render(volume, TF, camera, settings, variant)
     assert np.array_equal(coarse.image, bricks.image)
     assert coarse.image[..., 3].max() > 0.01
     assert 0 < coarse.counters["bricks_skipped"] < 0.6 * bricks.counters["bricks_skipped"], \
         (coarse.counters, bricks.counters)
     assert (coarse.counters["macrocell_bricks"], bricks.counters["macrocell_bricks"]) == (4, 1)
+
+
+# ---------------------------------------------------------------- the visible bricks' box
+def test_the_visible_box_is_the_faces_of_its_outermost_bricks():
+    visible = np.zeros((3, 4, 5), np.uint8)  # (z, y, x) bricks of 8 over a 37 x 30 x 20 box
+    visible[1, 2, 1] = visible[2, 3, 4] = 1
+    lo, hi = visible_box(visible, 8, (37, 30, 20))
+    assert lo == (8 - 0.5, 16 - 0.5, 8 - 0.5)
+    assert hi == (37 - 0.5, 30 - 0.5, 20 - 0.5)  # the last bricks end at the box's faces, not past them
+    visible[:] = 0
+    visible[0, 0, 0] = 1
+    assert visible_box(visible, 8, (37, 30, 20)) == ((-0.5,) * 3, (8 - 0.5,) * 3)
+    assert visible_box(np.zeros((3, 4, 5), np.uint8), 8, (37, 30, 20)) is None
+
+
+def off_centre_ball(n: int = 48) -> Volume:
+    """A small ball away from the centre of a large empty box, with a faint shell at one corner."""
+    z, y, x = np.mgrid[:n, :n, :n].astype(np.float32)
+    r = np.sqrt((x - 0.3 * n) ** 2 + (y - 0.62 * n) ** 2 + (z - 0.55 * n) ** 2)
+    data = np.clip(1.0 - np.abs(r - 0.12 * n) / 1.5, 0.0, 1.0)
+    return Volume(data.astype(np.float32), name="off-centre ball", value_range=(0.0, 1.0))
+
+
+CUT_CAMERAS = {
+    "perspective": lambda v: Camera.orbit_volume(v, 33.0, -21.0),
+    "ortho-x": lambda v: Camera.orbit_volume(v, 0.0, 0.0, projection="orthographic"),  # rays parallel to 4 faces
+    # the eye inside the box, between the ball and a face: rays start at the eye, not at a face
+    "inside": lambda v: Camera(position=tuple(v.center + np.array([0.0, 0.3, 0.0]) * v.extent),
+                               target=tuple(v.origin + np.array([0.3, 0.62, 0.55]) * (np.array(v.shape_xyz) - 1)),
+                               fov_deg=70.0),
+}
+
+
+@pytest.mark.parametrize("lanes", [1, 8])
+@pytest.mark.parametrize("cam", sorted(CUT_CAMERAS))
+def test_cut_rays_take_the_same_samples_for_the_same_image(device, cam, lanes):
+    volume = off_centre_ball()
+    camera = CUT_CAMERAS[cam](volume)
+    settings = RenderSettings(width=48, height=40, step=0.5, brick=4)
+    cut, whole = Renderer(device, lanes=lanes), Renderer(device, lanes=lanes, visible_box=False)
+    for variant in ("ESS", "FAST", "AUTO"):
+        a, b = cut.render(volume, TF, camera, settings, variant), whole.render(volume, TF, camera, settings, variant)
+        assert a.image[..., 3].max() > 0.05, (cam, variant)
+        assert np.array_equal(a.image, b.image), (cam, variant)  # the same samples, composited in the same order
+        for key in ("samples_taken", "samples_shaded", "rays_terminated"):
+            assert a.counters[key] == b.counters[key], (cam, variant, key)
+        assert a.counters["bricks_skipped"] < b.counters["bricks_skipped"], (cam, variant)
+        if cam != "inside":  # a box behind a perspective eye covers the whole image either way
+            assert a.counters["rays_launched"] < 0.7 * b.counters["rays_launched"], (cam, variant)
+    # the variants that skip nothing march the whole box: no cut there
+    for variant in ("BVR", "TVS"):
+        a, b = cut.render(volume, TF, camera, settings, variant), whole.render(volume, TF, camera, settings, variant)
+        assert a.counters == b.counters and np.array_equal(a.image, b.image)
+
+
+def test_nothing_visible_launches_no_ray_and_a_box_of_visible_bricks_cuts_nothing(device):
+    volume = off_centre_ball(32)
+    camera = Camera.orbit_volume(volume, 40.0, 25.0)
+    settings = RenderSettings(width=32, height=32, step=0.5)
+    hidden = TransferFunction(points=((0.0, 0, 0, 0, 0), (1.0, 0, 0, 0, 0)), name="nothing")
+    for footprint in (True, False):
+        result = Renderer(device, footprint=footprint).render(volume, hidden, camera, settings, "FAST")
+        assert not result.image.any() and result.counters["samples_taken"] == 0
+        assert result.counters["rays_launched"] == (0 if footprint else 32 * 32)
+    # everything visible: the cut box is the volume's, the same rays and jumps as without it
+    everywhere = TransferFunction(points=((0.0, 1, 1, 1, 0.05), (1.0, 1, 1, 1, 0.5)), name="fog")
+    a = Renderer(device).render(volume, everywhere, camera, settings, "ESS")
+    b = Renderer(device, visible_box=False).render(volume, everywhere, camera, settings, "ESS")
+    assert a.counters == b.counters and np.array_equal(a.image, b.image)
 
 
 # ---------------------------------------------------------------- specular power

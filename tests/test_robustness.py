@@ -246,9 +246,12 @@ def test_ess_when_opacity_starts_inside_a_brick_range(renderer):
     tf = TransferFunction(points=((0.0, 0, 0, 0, 0), (0.3, 0, 0, 0, 0), (0.3001, 1, 1, 1, 0.5), (1.0, 1, 1, 1, 0.5)))
     camera = Camera.orbit_volume(volume, 90.0, 10.0)
     base = renderer.render(volume, tf, camera, S, "BVR")
+    walker = Renderer(renderer.device, visible_box=False)  # the invisible slab jumped brick by brick, not cut off
     for variant in ("ESS", "FAST"):
         result = renderer.render(volume, tf, camera, S, variant)
-        assert result.counters["bricks_skipped"] > 0
+        assert result.counters["samples_taken"] < base.counters["samples_taken"]  # the cut skipped the slab
+        walked = walker.render(volume, tf, camera, S, variant)
+        assert walked.counters["bricks_skipped"] > 0 and np.array_equal(walked.image, result.image)
         if variant == "ESS":
             assert np.abs(result.image - base.image).max() <= 1e-5
 

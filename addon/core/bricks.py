@@ -186,3 +186,37 @@ def macrocell_visible(visible: np.ndarray, factor: int) -> np.ndarray:
     padded[:dims[0], :dims[1], :dims[2]] = visible
     m = [n // factor for n in padded_dims]
     return padded.reshape(m[0], factor, m[1], factor, m[2], factor).max(axis=(1, 3, 5))
+
+
+def visible_box(visible: np.ndarray, brick: int, shape_xyz) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The box the visible bricks fill, in index coordinates: where empty space skipping rays start and end.
+
+    Parameters
+    ----------
+    visible : numpy.ndarray
+        Per-brick flags, shape ``(bz, by, bx)`` (see :func:`visible_bricks`).
+    brick : int
+        Brick edge in voxels.  Brick ``b`` of an axis holds the points ``[b B - 1/2, (b + 1) B - 1/2)``
+        (``kernels/dense.h``), the last one up to the box's face at ``n - 1/2``.
+    shape_xyz : tuple of int
+        Voxels along x, y, z.
+
+    Returns
+    -------
+    tuple or None
+        ``(lo_xyz, hi_xyz)``: the smallest box of brick faces that holds every visible brick, within
+        the volume's box ``[-1/2, n - 1/2]``; ``None`` when no brick is visible.  Every sample outside
+        it lies in an invisible brick, so cutting rays to it changes no image (``clip_packet`` in
+        ``kernels/lanes.h``).
+    """
+    flags = np.asarray(visible).astype(bool)
+    if not flags.any():
+        return None
+    lo, hi = [], []
+    for axis_xyz, n in enumerate(shape_xyz):
+        axis = 2 - axis_xyz  # flags are (z, y, x)
+        others = tuple(a for a in range(3) if a != axis)
+        used = np.flatnonzero(flags.any(axis=others))
+        lo.append(float(used[0] * brick) - 0.5)
+        hi.append(min(float((used[-1] + 1) * brick) - 0.5, float(n) - 0.5))
+    return tuple(lo), tuple(hi)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import auto
-from ..bricks import brick_ranges, device_value_error, macrocell_visible, slot_ranges, visible_bricks
+from ..bricks import brick_ranges, device_value_error, macrocell_visible, slot_ranges, visible_box, visible_bricks
 from ..camera import Camera, box_footprint
 from ..errors import DeviceError, KernelBuildError, SettingsError, VolrayError
 from ..settings import AUTO, RenderSettings, check_variant
@@ -51,7 +51,7 @@ PARAMS_DTYPE = np.dtype([
     ("eye", _F4), ("forward", _F4), ("right", _F4), ("up", _F4), ("box_min", _F4), ("box_max", _F4),
     ("spacing", _F4), ("origin", _F4), ("shading", _F4), ("misc", _F4),
     ("dims", _I4), ("image", _I4), ("rect", _I4), ("bricks", _I4), ("lead", _I4), ("cells", _I4),
-    ("grad", _F4), ("span", _F4),
+    ("grad", _F4), ("span", _F4), ("clip_lo", _F4), ("clip_hi", _F4),
 ])
 
 #: Largest number of slots the kernels address: slot * 729 + 728 must fit a 32-bit int.
@@ -63,6 +63,10 @@ MACROCELL_LOG2 = 2
 
 #: Rays per work-item that ``kernels/lanes.h`` builds: one, or a vector register of them (16: AVX-512).
 LANE_COUNTS = (1, 4, 8, 16)
+
+#: The kernels that cut their rays to the box of the visible bricks (``clip_packet``): the ones that
+#: skip empty space.  The others march the whole box, as their definitions say.
+CLIPPED_VARIANTS = frozenset({"ESS", "FAST"})
 
 #: Kernel file of each variant.
 SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "DELAY": "delay.cl",
@@ -258,13 +262,16 @@ def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tup
 
 
 def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None,
-                gradient_units: float = 1.0, macrocell_log2: int = 0, *, table: np.ndarray) -> np.ndarray:
+                gradient_units: float = 1.0, macrocell_log2: int = 0, *, table: np.ndarray,
+                clip=None) -> np.ndarray:
     """The kernels' ``Params`` for one volume seen through ``basis`` (see ``kernels/volray.h``).
 
     ``gradient_units`` turns the gradient's raw differences into differences of 0..1 values: 1 for six
     trilinear reads (already 0..1), the value scale for a gradient volume of raw integer differences.
     ``macrocell_log2``: bricks per macrocell edge as a power of two (0: the macrocell is the brick).
     ``table``: the step table the kernels classify with, whose visible span they test first.
+    ``clip``: ``(lo_xyz, hi_xyz)`` in index coordinates, the box empty space skipping rays are cut to
+    (:func:`~..bricks.visible_box`); default the volume's whole box, which cuts nothing.
     """
     x0, y0, rw, rh = rect
     params = np.zeros((), dtype=PARAMS_DTYPE)
@@ -283,6 +290,9 @@ def make_params(volume, basis, settings: RenderSettings, scale: float, offset: f
     params["grad"][:3] = np.float32(volume.min_spacing) / (np.float32(2.0) * spacing) * np.float32(gradient_units)
     params["image"] = (settings.width, settings.height, x0, y0)
     params["span"][:2] = visible_span(table)
+    if clip is None:
+        clip = ((-0.5,) * 3, tuple(float(n) - 0.5 for n in volume.shape_xyz))
+    params["clip_lo"][:3], params["clip_hi"][:3] = clip
     if volume.layout == "sparse":
         params["rect"] = (rw, rh, 8, 0)
         params["lead"] = (*volume.lead, 0)
@@ -350,6 +360,11 @@ class Renderer:
         Classify a packet from the table only when one of its lanes lies inside the table's visible
         span (:func:`~..transfer.visible_span`; the same image).  Off: every sample reads the table,
         to measure what the test saves.
+    visible_box : bool
+        ESS and FAST (and AUTO, which runs one of them) cut each ray to the box of the visible bricks
+        (:func:`~..bricks.visible_box`) and launch rays only over that box's screen rectangle, on the
+        dense layout; the same samples, the same image.  Off: they walk the whole box, jumping its
+        empty margin brick by brick, to measure what the cut saves.
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
@@ -357,7 +372,7 @@ class Renderer:
                  lanes: int | None = None, max_alloc_bytes: int | None = None,
                  gradient_volume: bool = True, macrocells: bool = True, delay_lanes: int | None = None,
                  packet_rows: int | None = None, fused_records: bool | Collection[str] | None = None,
-                 table_span: bool = True) -> None:
+                 table_span: bool = True, visible_box: bool = True) -> None:
         cl = import_pyopencl()
         self.cl = cl
         self.device = device
@@ -381,6 +396,7 @@ class Renderer:
         self.fused_records = fused_records
         self.macrocell_log2 = MACROCELL_LOG2 if macrocells else 0
         self.table_span = table_span
+        self.visible_box = visible_box
         # One ray per work-item has no packet to delay within: the work-group votes (delay_group.cl)
         self.group_vote = self.lanes == 1 and not sequential
         if self.group_vote:
@@ -696,8 +712,24 @@ class Renderer:
         vol_buf, index_buf, storage, scale, offset = self._volume_buffer(volume)
         lut_buf, table_key = self._table_buffer(table)
         (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
-        x0, y0, rw, rh = (box_footprint(basis, volume.box_min, volume.box_max) if self.footprint
-                          else (0, 0, settings.width, settings.height))
+        kernel_variant = choice.variant if choice else variant
+        clip, nothing_visible = None, False
+        if self.visible_box and not sparse and kernel_variant in CLIPPED_VARIANTS:
+            clip = visible_box(visible, settings.brick, volume.shape_xyz)
+            nothing_visible = clip is None
+            if nothing_visible:  # outside the box: every ray misses it
+                clip = ((-1.5,) * 3, (-1.5,) * 3)
+        if clip is not None:  # the rays that can reach a visible brick are those of the cut box's footprint
+            spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
+            box_lo, box_hi = origin + np.asarray(clip[0]) * spacing, origin + np.asarray(clip[1]) * spacing
+        else:
+            box_lo, box_hi = volume.box_min, volume.box_max
+        if not self.footprint:
+            x0, y0, rw, rh = 0, 0, settings.width, settings.height
+        elif nothing_visible:
+            x0, y0, rw, rh = 0, 0, 0, 0
+        else:
+            x0, y0, rw, rh = box_footprint(basis, box_lo, box_hi)
         if window is not None:
             x0, y0, rw, rh = intersect((x0, y0, rw, rh), window)
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)
@@ -709,11 +741,10 @@ class Renderer:
                 notes.append(grad_plan.reason)
         params = make_params(volume, basis, settings, scale, offset, (x0, y0, rw, rh), brick_dims,
                              gradient_units=grad_plan.unit_scale(scale) if grad_buf is not None else 1.0,
-                             macrocell_log2=self.macrocell_log2, table=table)
+                             macrocell_log2=self.macrocell_log2, table=table, clip=clip)
 
         defines = kernel_defines(storage, grad_plan if grad_buf is not None else None, settings, self.lanes, sparse,
                                  self.packet_rows, self.table_span)
-        kernel_variant = choice.variant if choice else variant
         source, local_size = SOURCES[kernel_variant], self.local_size
         if kernel_variant == "DELAY":
             defines["DELAY_LANES"] = self.delay_lanes
