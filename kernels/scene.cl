@@ -6,7 +6,8 @@
  * its own Params (its local frame's ray basis, box, step, the sparse index, its world scale in
  * forward.w and its index offset in bricks.x), its own 1024-entry table in lut and its slots in
  * the one shared atlas.  The loop is FAST's: early termination on the ray's total optical depth,
- * empty space skipped per volume (a brick or a whole uniform cell), transparent samples not
+ * empty space skipped per volume (its rays cut to the box of its visible bricks, then a brick or a
+ * whole uniform cell at a time), transparent samples not
  * shaded.  One ray per work-item (-DLANES=1): the lanes of a packet would each want another
  * volume at every step.  Built with -DLAYOUT_SPARSE=1: every volume is held as bricks.
  */
@@ -31,7 +32,7 @@ __kernel void render_scene(__global const VOXEL_T *vol, __global const int *inde
         PV[v] = volumes[v];
         K[v] = cast_packet(&PV[v], gx, gy);
         G[v] = grid_init(vol, index + PV[v].bricks.x, (__global const GRAD_T *)0);  /* six-read gradients */
-        I[v] = 0;
+        I[v] = clip_packet(&PV[v], &K[v]);   /* each volume's ray cut to its visible bricks' box */
     }
     AccumP acc = accum_packet();
     int taken = 0, shaded = 0, skipped = 0, stopped = 0;

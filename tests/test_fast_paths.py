@@ -215,6 +215,11 @@ def test_cut_rays_take_the_same_samples_for_the_same_image(device, cam, lanes):
         assert a.counters["bricks_skipped"] < b.counters["bricks_skipped"], (cam, variant)
         if cam != "inside":  # a box behind a perspective eye covers the whole image either way
             assert a.counters["rays_launched"] < 0.7 * b.counters["rays_launched"], (cam, variant)
+        # every pixel launched on both sides: the kernel's own cut is what saves the jumps
+        every = {on: Renderer(device, lanes=lanes, footprint=False, visible_box=on).render(volume, TF, camera, settings,
+                                                                                           variant) for on in (True, False)}
+        assert np.array_equal(every[True].image, a.image)
+        assert every[True].counters["bricks_skipped"] < every[False].counters["bricks_skipped"], (cam, variant)
     # the variants that skip nothing march the whole box: no cut there
     for variant in ("BVR", "TVS"):
         a, b = cut.render(volume, TF, camera, settings, variant), whole.render(volume, TF, camera, settings, variant)

@@ -21,6 +21,8 @@ from addon.core.opencl.scene_renderer import MAX_VOLUMES, render_scene
 from addon.core.scene import SceneItem, render_reference_scene
 from addon.core.settings import RenderSettings
 from addon.core.sparse import from_dense
+from addon.core.transfer import TransferFunction
+from addon.core.volume import Volume
 from tests.volumes import TF, anisotropic, shell
 
 SIZE = 40
@@ -200,3 +202,30 @@ def test_view_camera_carried_into_a_volume_frame_keeps_its_rays():
     ol, dl = local.rays()
     np.testing.assert_allclose(ol, (o - world[:3, 3]) / 2.0, atol=1e-12)
     np.testing.assert_allclose(dl, d, atol=1e-12)
+
+
+def test_scene_rays_are_cut_to_each_volumes_visible_box(renderer):
+    """Two volumes whose visible parts are small: the same image and samples, fewer rays and jumps."""
+    n = 64
+    data = np.zeros((n, n, n), np.float32)
+    data[40:52, 8:20, 10:22] = 0.8
+    data[44:48, 12:16, 14:18] = 1.0
+    volume = Volume(data, name="corner puff")
+    items = [placed(volume), placed(volume, (40.0, 10.0, 0.0), 0.8, 30.0, name="turned puff")]
+    whole = Renderer(renderer.device, visible_box=False)
+    a = render_scene(renderer, items, CAMERA, SETTINGS)
+    b = render_scene(whole, items, CAMERA, SETTINGS)
+    assert a.image[..., 3].max() > 0.05 and np.array_equal(a.image, b.image)
+    for key in ("samples_taken", "samples_shaded", "rays_terminated"):
+        assert a.counters[key] == b.counters[key], key
+    assert a.counters["bricks_skipped"] < b.counters["bricks_skipped"]
+    assert a.counters["rays_launched"] < b.counters["rays_launched"]
+    # every pixel launched on both sides: the kernel's own cut is what saves the jumps
+    every = {cut: render_scene(Renderer(renderer.device, footprint=False, visible_box=cut), items, CAMERA, SETTINGS)
+             for cut in (True, False)}
+    assert every[True].counters["rays_launched"] == every[False].counters["rays_launched"] == SIZE * SIZE
+    assert np.array_equal(every[True].image, a.image)
+    assert every[True].counters["bricks_skipped"] < every[False].counters["bricks_skipped"]
+    hidden = TransferFunction(points=((0.0, 0, 0, 0, 0), (1.0, 0, 0, 0, 0)), name="nothing")
+    nothing = render_scene(renderer, [SceneItem(volume, hidden, items[0].world_to_local, name="hidden")], CAMERA, SETTINGS)
+    assert not nothing.image.any() and nothing.counters["rays_launched"] == 0

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from addon.core import sparse, vdb_io
+from addon.core.bricks import slot_ranges, visible_bricks
 from addon.core.camera import Camera
 from addon.core.errors import DeviceError, ReaderError, VolumeError
 from addon.core.evic import evic
@@ -466,3 +467,91 @@ def test_both_read_methods_give_the_same_bricks(tmp_path, pair):
     np.testing.assert_array_equal(by_leaf.blocks, bricks.blocks)
     np.testing.assert_array_equal(by_leaf.top, bricks.top)
     np.testing.assert_array_equal(by_leaf.constants, bricks.constants)
+
+
+# ------------------------------------------------------------------------------- the visible bricks' box
+def _cut_and_whole(renderer):
+    return renderer, Renderer(renderer.device, visible_box=False)
+
+
+def _visible_box_by_lookup(bricks, flags):
+    """The box of visible bricks found the other way: each brick's slot looked up through the index."""
+    axes = []
+    for a in range(3):
+        b = np.arange(bricks.bricks_xyz[a])
+        start = b * sparse.BRICK - bricks.lead[a]
+        inside = (start < bricks.shape[a]) & (start + sparse.BRICK > 0)  # bricks that overlap the box
+        axes.append((b[inside], np.clip(start[inside], 0, bricks.shape[a] - 1)))
+    bx, by, bz = np.meshgrid(*(v for _, v in axes), indexing="ij")
+    gx, gy, gz = np.meshgrid(*(b for b, _ in axes), indexing="ij")
+    seen = np.asarray(flags, bool)[bricks.slots_at(bx.ravel(), by.ravel(), bz.ravel())]
+    if not seen.any():
+        return None
+    lo, hi = [], []
+    for a, g in enumerate((gx.ravel()[seen], gy.ravel()[seen], gz.ravel()[seen])):
+        first = int(g.min()) * sparse.BRICK - bricks.lead[a]
+        lo.append(-0.5 if first <= 0 else float(first))
+        hi.append(min(float((int(g.max()) + 1) * sparse.BRICK - bricks.lead[a]), bricks.shape[a] - 0.5))
+    return tuple(lo), tuple(hi)
+
+
+def test_the_visible_box_holds_visible_constants_in_cells_and_blocks():
+    """A constant that fills whole cells and constant bricks in blocks, a stored puff, random flags."""
+    n = 300
+    data = np.zeros((n, n, n), np.float32)  # (z, y, x)
+    data[120:, 120:, 120:] = 0.7          # uniform 128^3 cells of a visible constant, and constant bricks
+    data[16:24, 200:208, 40:48] = 0.6       # one constant 8^3 brick inside a block
+    data[280:284, 30:33, 250:258] = 0.8     # a small stored puff
+    bricks = sparse.from_dense(Volume(data, name="constants"))
+    assert (bricks.top < 0).any() and len(bricks.constants) > 1 and len(bricks.blocks)
+    flags = visible_bricks(slot_ranges(bricks), TF.step_table(bricks.value_range, 0.5), exact=True)
+    box = bricks.visible_box(flags)
+    assert box == _visible_box_by_lookup(bricks, flags)
+    z, y, x = np.nonzero(data > 0.15)  # every visible voxel is inside
+    assert all(a <= v for a, v in zip(box[0], (x.min(), y.min(), z.min())))
+    assert all(b >= v for b, v in zip(box[1], (x.max(), y.max(), z.max())))
+    constant = np.zeros_like(flags)
+    constant[-int(bricks.top[1, 1, 1]) - 1] = 1  # only the constant of the uniform cells
+    assert bricks.visible_box(constant) == _visible_box_by_lookup(bricks, constant)
+    assert bricks.visible_box(constant)[1] == (n - 0.5,) * 3
+    rng = np.random.default_rng(3)
+    for share in (0.001, 0.05):
+        some = (rng.random(flags.size) < share).astype(np.uint8)
+        assert bricks.visible_box(some) == _visible_box_by_lookup(bricks, some), share
+    assert bricks.visible_box(np.zeros_like(flags)) is None
+
+
+@pytest.mark.parametrize("variant", ["ESS", "FAST"])
+def test_sparse_rays_cut_to_the_visible_box_take_the_same_samples(renderer, variant):
+    n = 200
+    data = np.zeros((n, n, n), np.float32)
+    data[150:170, 40:52, 60:90] = 0.8  # off-centre, so the cut box is a small part of the box
+    data[120:136, 30:46, 70:86] = 0.5
+    bricks = sparse.from_dense(Volume(data, name="puffs"))
+    cut, whole = _cut_and_whole(renderer)
+    for camera in (Camera.orbit_volume(bricks, 30.0, 20.0), Camera.orbit_volume(bricks, 0.0, 0.0, projection="orthographic")):
+        a = cut.render(bricks, TF, camera, SETTINGS, variant)
+        b = whole.render(bricks, TF, camera, SETTINGS, variant)
+        assert a.layout == b.layout == "sparse" and a.image[..., 3].max() > 0.05
+        assert np.array_equal(a.image, b.image)
+        for key in ("samples_taken", "samples_shaded", "rays_terminated"):
+            assert a.counters[key] == b.counters[key], key
+        assert a.counters["bricks_skipped"] < b.counters["bricks_skipped"]
+        assert a.counters["rays_launched"] < 0.5 * b.counters["rays_launched"]
+        # every pixel launched on both sides: the kernel's own cut is what saves the jumps
+        every = {cut: Renderer(renderer.device, footprint=False, visible_box=cut).render(bricks, TF, camera, SETTINGS,
+                                                                                          variant) for cut in (True, False)}
+        assert np.array_equal(every[True].image, a.image)
+        assert every[True].counters["bricks_skipped"] < every[False].counters["bricks_skipped"]
+
+
+@needs_openvdb
+def test_every_grid_cuts_to_the_same_image(renderer, pair):
+    name, bricks, _dense = pair
+    cut, whole = _cut_and_whole(renderer)
+    camera = Camera.orbit_volume(bricks, 30.0, 20.0)
+    for variant in ("ESS", "FAST"):
+        a, b = cut.render(bricks, TF, camera, SETTINGS, variant), whole.render(bricks, TF, camera, SETTINGS, variant)
+        assert np.array_equal(a.image, b.image), (name, variant)
+        assert a.counters["samples_taken"] == b.counters["samples_taken"], (name, variant)
+        assert a.counters["bricks_skipped"] <= b.counters["bricks_skipped"], (name, variant)

@@ -292,6 +292,51 @@ class SparseVolume(BoxGeometry):
             count += int(self.slot_voxels()[len(self.atlas):][bad_const].sum())
         return count
 
+    def visible_box(self, visible: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """The box the visible slots fill, in box index coordinates: where empty space skipping rays start and end.
+
+        Parameters
+        ----------
+        visible : numpy.ndarray
+            One flag per slot (stored bricks, then constants; see :func:`~.bricks.visible_bricks`).
+
+        Returns
+        -------
+        tuple or None
+            ``(lo_xyz, hi_xyz)``: the smallest box of brick faces holding every brick of a visible slot,
+            the stored ones and those of a visible constant (in a block, or a whole uniform cell), within
+            the volume's box ``[-1/2, n - 1/2]``; ``None`` when none is visible.  A sample reads the slot
+            of the brick of ``floor(p)``, ``p`` clamped into ``[0, n - 1]`` (``kernels/sparse.h``), so a
+            brick starting at or before the box's first voxel reaches the box's face at ``-1/2``.  Every
+            sample outside the box lies in an invisible brick or cell, so cutting rays to it changes no
+            image (``clip_packet`` in ``kernels/lanes.h``).
+        """
+        flags = np.asarray(visible).astype(bool)
+        stored = len(self.atlas)
+        regions = []  # (brick-grid voxel of each region's first corner, region edge), xyz
+        if flags[:stored].any():
+            regions.append((self.coords[flags[:stored]].astype(np.int64) * BRICK, BRICK))
+        if flags[stored:].any():  # a visible constant: the cells and bricks that hold it
+            top = self.top.astype(np.int64)
+            uniform = top < 0
+            cz, cy, cx = np.nonzero(uniform & flags[np.where(uniform, -top - 1, 0)])
+            regions.append((np.stack([cx, cy, cz], axis=1) * CELL, CELL))
+            if len(self.blocks):
+                block, z, y, x = np.nonzero((self.blocks >= stored) & flags[self.blocks])
+                regions.append(((self.block_cells()[block].astype(np.int64) * CELL_BRICKS
+                                 + np.stack([x, y, z], axis=1)) * BRICK, BRICK))
+        lead, shape = np.asarray(self.lead, dtype=np.int64), np.asarray(self.shape, dtype=np.int64)
+        lo, hi = np.full(3, np.iinfo(np.int64).max), np.full(3, np.iinfo(np.int64).min)
+        for corner, size in regions:
+            start = corner - lead  # box index coordinates
+            start = start[((start < shape) & (start + size > 0)).all(axis=1)]  # regions that overlap the box
+            if len(start):
+                lo, hi = np.minimum(lo, start.min(axis=0)), np.maximum(hi, start.max(axis=0) + size)
+        if (lo > hi).any():
+            return None
+        return (tuple(-0.5 if v <= 0 else float(v) for v in lo),
+                tuple(min(float(v), float(n) - 0.5) for v, n in zip(hi, self.shape)))
+
     # ---------------------------------------------------------------- lookups
     def slots_at(self, ix: np.ndarray, iy: np.ndarray, iz: np.ndarray) -> np.ndarray:
         """Slot of the brick holding each box voxel ``(ix, iy, iz)`` (integer arrays, inside the box)."""

@@ -362,8 +362,9 @@ class Renderer:
         to measure what the test saves.
     visible_box : bool
         ESS and FAST (and AUTO, which runs one of them) cut each ray to the box of the visible bricks
-        (:func:`~..bricks.visible_box`) and launch rays only over that box's screen rectangle, on the
-        dense layout; the same samples, the same image.  Off: they walk the whole box, jumping its
+        (:func:`~..bricks.visible_box`, :meth:`~..sparse.SparseVolume.visible_box`) and launch rays
+        only over that box's screen rectangle; the same samples, the same image.  Scenes
+        (:func:`~.scene_renderer.render_scene`) cut each volume's rays the same way.  Off: they walk the whole box, jumping its
         empty margin brick by brick, to measure what the cut saves.
     """
 
@@ -714,8 +715,8 @@ class Renderer:
         (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
         kernel_variant = choice.variant if choice else variant
         clip, nothing_visible = None, False
-        if self.visible_box and not sparse and kernel_variant in CLIPPED_VARIANTS:
-            clip = visible_box(visible, settings.brick, volume.shape_xyz)
+        if self.visible_box and kernel_variant in CLIPPED_VARIANTS:
+            clip = volume.visible_box(visible) if sparse else visible_box(visible, settings.brick, volume.shape_xyz)
             nothing_visible = clip is None
             if nothing_visible:  # outside the box: every ray misses it
                 clip = ((-1.5,) * 3, (-1.5,) * 3)

@@ -27,6 +27,26 @@ from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, intersect, make_par
 MAX_VOLUMES = 8
 
 
+#: The cut box of a volume with nothing visible: outside its box, so every ray misses it.
+NOTHING = ((-1.5,) * 3, (-1.5,) * 3)
+
+
+def _clip(renderer, volume, flags: np.ndarray):
+    """The box a volume's rays are cut to (index coordinates), ``None`` for the whole box, or :data:`NOTHING`."""
+    if not renderer.visible_box:
+        return None
+    box = volume.visible_box(flags)
+    return NOTHING if box is None else box
+
+
+def _world_box(volume, clip) -> tuple[np.ndarray, np.ndarray]:
+    """World corners of the cut box (of the whole box when ``clip`` is ``None``)."""
+    if clip is None:
+        return volume.box_min, volume.box_max
+    spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
+    return origin + np.asarray(clip[0]) * spacing, origin + np.asarray(clip[1]) * spacing
+
+
 def _key(items: list[SceneItem], tables: list[np.ndarray]) -> tuple:
     return tuple((item.volume.content_key(), table.tobytes().__hash__()) for item, table in zip(items, tables))
 
@@ -72,7 +92,7 @@ def _pack(renderer, items: list[SceneItem], tables: list[np.ndarray]) -> dict:
                                        ("visible", np.ascontiguousarray(np.concatenate(visible))))}
     except cl.Error as exc:
         raise DeviceError(f"out of device memory uploading the scene ({exc}): render fewer volumes") from None
-    packed = {"key": key, "bricks": bricks, "offsets": offsets, "buffers": buffers,
+    packed = {"key": key, "bricks": bricks, "offsets": offsets, "buffers": buffers, "flags": visible,
               "bytes": int(atlas.nbytes + index.nbytes), "stored": sum(b.stored_bricks for b in bricks),
               "visible": int(sum(v[:b.stored_bricks].sum() for v, b in zip(visible, bricks)))}
     renderer._scene = packed
@@ -101,7 +121,9 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
     tables = [item.table(settings) for item in items]
     packed = _pack(renderer, items, tables)
     bases = [item.local_camera(camera).basis(settings.width, settings.height) for item in items]
-    rects = [box_footprint(b, v.box_min, v.box_max) for b, v in zip(bases, packed["bricks"])]
+    clips = [_clip(renderer, volume, flags) for volume, flags in zip(packed["bricks"], packed["flags"])]
+    rects = [box_footprint(b, *_world_box(v, clip)) if clip != NOTHING else (0, 0, 0, 0)
+             for b, v, clip in zip(bases, packed["bricks"], clips)]
     rects = [r for r in rects if r[2] and r[3]]
     if rects:
         x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
@@ -109,6 +131,8 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
         rect = (x0, y0, x1 - x0, y1 - y0)
     else:
         rect = (0, 0, 0, 0)
+    if not renderer.footprint:  # every pixel, as Renderer(footprint=False) asks (to measure what the rectangle saves)
+        rect = (0, 0, settings.width, settings.height)
     if window is not None:
         rect = intersect(rect, window)
     params = np.zeros(len(items), dtype=PARAMS_DTYPE)
@@ -118,7 +142,7 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
         if diagonal / dt > settings.max_steps:
             raise SettingsError(f"step {settings.step} voxel needs up to {diagonal / dt:.0f} samples per ray in "
                                 f"'{volume.name}', above the limit of {settings.max_steps}: use a larger step")
-        params[v] = make_params(volume, basis, settings, 1.0, 0.0, rect, table=tables[v])
+        params[v] = make_params(volume, basis, settings, 1.0, 0.0, rect, table=tables[v], clip=clips[v])
         params[v]["forward"][3] = item.world_per_local
         params[v]["bricks"][0] = packed["offsets"][v]
     defines = {"VOXEL_T": "float", "VOXEL_FLOAT": 1, "VOXEL_WINDOWED": 0, "LAYOUT_SPARSE": 1, "LUT_SIZE": LUT_SIZE,
