@@ -364,8 +364,8 @@ class Renderer:
         ESS and FAST (and AUTO, which runs one of them) cut each ray to the box of the visible bricks
         (:func:`~..bricks.visible_box`, :meth:`~..sparse.SparseVolume.visible_box`) and launch rays
         only over that box's screen rectangle; the same samples, the same image.  Scenes
-        (:func:`~.scene_renderer.render_scene`) cut each volume's rays the same way.  Off: they walk the whole box, jumping its
-        empty margin brick by brick, to measure what the cut saves.
+        (:func:`~.scene_renderer.render_scene`) cut each volume's rays the same way.  Off: they
+        walk the whole box, jumping its empty margin brick by brick, to measure what the cut saves.
     """
 
     def __init__(self, device, *, sequential: bool = False, local_size: tuple[int, int] | None = None,
@@ -650,7 +650,11 @@ class Renderer:
                 flags = np.concatenate([flags, macrocell_visible(visible, 1 << self.macrocell_log2).reshape(-1)])
             buf = self.cl.Buffer(self.context, self.cl.mem_flags.READ_ONLY | self.cl.mem_flags.COPY_HOST_PTR,
                                  hostbuf=flags)
-            entry = (buf, visible)
+            # the box the visible bricks fill, once per visibility table (on the sparse layout it walks
+            # the index wherever a constant is visible: not a cost for every frame of a viewport)
+            box = volume.visible_box(visible) if volume.layout == "sparse" else visible_box(visible, brick,
+                                                                                              volume.shape_xyz)
+            entry = (buf, visible, box)
             self._visible[vkey] = entry
         return entry, ranges.shape[:3]
 
@@ -712,11 +716,11 @@ class Renderer:
                                 f"the limit of {settings.max_steps}: use a larger step")
         vol_buf, index_buf, storage, scale, offset = self._volume_buffer(volume)
         lut_buf, table_key = self._table_buffer(table)
-        (vis_buf, visible), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
+        (vis_buf, visible, box), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
         kernel_variant = choice.variant if choice else variant
         clip, nothing_visible = None, False
         if self.visible_box and kernel_variant in CLIPPED_VARIANTS:
-            clip = volume.visible_box(visible) if sparse else visible_box(visible, settings.brick, volume.shape_xyz)
+            clip = box
             nothing_visible = clip is None
             if nothing_visible:  # outside the box: every ray misses it
                 clip = ((-1.5,) * 3, (-1.5,) * 3)

@@ -31,11 +31,13 @@ MAX_VOLUMES = 8
 NOTHING = ((-1.5,) * 3, (-1.5,) * 3)
 
 
-def _clip(renderer, volume, flags: np.ndarray):
-    """The box a volume's rays are cut to (index coordinates), ``None`` for the whole box, or :data:`NOTHING`."""
+def _clip(renderer, box):
+    """The box a volume's rays are cut to (index coordinates), ``None`` for the whole box, or :data:`NOTHING`.
+
+    ``box`` is the volume's :meth:`~..sparse.SparseVolume.visible_box`, found once per packed scene.
+    """
     if not renderer.visible_box:
         return None
-    box = volume.visible_box(flags)
     return NOTHING if box is None else box
 
 
@@ -92,7 +94,8 @@ def _pack(renderer, items: list[SceneItem], tables: list[np.ndarray]) -> dict:
                                        ("visible", np.ascontiguousarray(np.concatenate(visible))))}
     except cl.Error as exc:
         raise DeviceError(f"out of device memory uploading the scene ({exc}): render fewer volumes") from None
-    packed = {"key": key, "bricks": bricks, "offsets": offsets, "buffers": buffers, "flags": visible,
+    packed = {"key": key, "bricks": bricks, "offsets": offsets, "buffers": buffers,
+              "boxes": [volume.visible_box(flags) for volume, flags in zip(bricks, visible)],
               "bytes": int(atlas.nbytes + index.nbytes), "stored": sum(b.stored_bricks for b in bricks),
               "visible": int(sum(v[:b.stored_bricks].sum() for v, b in zip(visible, bricks)))}
     renderer._scene = packed
@@ -121,7 +124,7 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
     tables = [item.table(settings) for item in items]
     packed = _pack(renderer, items, tables)
     bases = [item.local_camera(camera).basis(settings.width, settings.height) for item in items]
-    clips = [_clip(renderer, volume, flags) for volume, flags in zip(packed["bricks"], packed["flags"])]
+    clips = [_clip(renderer, box) for box in packed["boxes"]]
     rects = [box_footprint(b, *_world_box(v, clip)) if clip != NOTHING else (0, 0, 0, 0)
              for b, v, clip in zip(bases, packed["bricks"], clips)]
     rects = [r for r in rects if r[2] and r[3]]
