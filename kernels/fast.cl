@@ -1,6 +1,7 @@
 /* FAST: ERT + ESS + RBDV together, the variant users pick: cut rays to the
- * visible bricks' box and jump invisible bricks, skip shading of transparent samples with compositing factored out
- * of the branch, and stop once the ray is opaque enough. */
+ * visible bricks' box and jump invisible bricks, skip shading of transparent
+ * samples with compositing factored out of the branch, and stop once the ray
+ * is opaque enough. */
 #include "lanes.h"
 
 __kernel void render(KERNEL_ARGS)

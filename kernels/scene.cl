@@ -7,9 +7,9 @@
  * forward.w and its index offset in bricks.x), its own 1024-entry table in lut and its slots in
  * the one shared atlas.  The loop is FAST's: early termination on the ray's total optical depth,
  * empty space skipped per volume (its rays cut to the box of its visible bricks, then a brick or a
- * whole uniform cell at a time), transparent samples not
- * shaded.  One ray per work-item (-DLANES=1): the lanes of a packet would each want another
- * volume at every step.  Built with -DLAYOUT_SPARSE=1: every volume is held as bricks.
+ * whole uniform cell at a time), transparent samples not shaded.  One ray per work-item
+ * (-DLANES=1): the lanes of a packet would each want another volume at every step.  Built with
+ * -DLAYOUT_SPARSE=1: every volume is held as bricks.
  */
 #include "lanes.h"
 
