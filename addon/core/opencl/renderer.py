@@ -68,6 +68,9 @@ LANE_COUNTS = (1, 4, 8, 16)
 #: skip empty space.  The others march the whole box, as their definitions say.
 CLIPPED_VARIANTS = frozenset({"ESS", "FAST"})
 
+#: The cut of a volume with nothing visible: a box outside its own, which every ray misses.
+NOTHING_VISIBLE = ((-1.5,) * 3, (-1.5,) * 3)
+
 #: Kernel file of each variant.
 SOURCES = {"BVR": "bvr.cl", "ERT": "ert.cl", "ESS": "ess.cl", "TVS": "tvs.cl", "RBDV": "rbdv.cl", "DELAY": "delay.cl",
            "FAST": "fast.cl"}
@@ -259,6 +262,24 @@ def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tup
     x0, y0 = max(a[0], b[0]), max(a[1], b[1])
     x1, y1 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
     return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else (0, 0, 0, 0)
+
+
+def cut_box(box, enabled: bool):
+    """The box rays are cut to (index coordinates): ``None`` for the whole box when the cut is off,
+    :data:`NOTHING_VISIBLE` when ``box`` (:func:`~..bricks.visible_box`) is ``None``, else ``box``."""
+    if not enabled:
+        return None
+    return NOTHING_VISIBLE if box is None else box
+
+
+def clip_footprint(basis, volume, clip) -> tuple[int, int, int, int]:
+    """The pixel rectangle of the rays that can reach the cut box (of the whole box when ``clip`` is ``None``)."""
+    if clip is None:
+        return box_footprint(basis, volume.box_min, volume.box_max)
+    if clip == NOTHING_VISIBLE:
+        return 0, 0, 0, 0
+    spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
+    return box_footprint(basis, origin + np.asarray(clip[0]) * spacing, origin + np.asarray(clip[1]) * spacing)
 
 
 def make_params(volume, basis, settings: RenderSettings, scale: float, offset: float, rect, brick_dims=None,
@@ -718,23 +739,9 @@ class Renderer:
         lut_buf, table_key = self._table_buffer(table)
         (vis_buf, visible, box), brick_dims = self._brick_buffer(volume, settings.brick, table, table_key, storage)
         kernel_variant = choice.variant if choice else variant
-        clip, nothing_visible = None, False
-        if self.visible_box and kernel_variant in CLIPPED_VARIANTS:
-            clip = box
-            nothing_visible = clip is None
-            if nothing_visible:  # outside the box: every ray misses it
-                clip = ((-1.5,) * 3, (-1.5,) * 3)
-        if clip is not None:  # the rays that can reach a visible brick are those of the cut box's footprint
-            spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
-            box_lo, box_hi = origin + np.asarray(clip[0]) * spacing, origin + np.asarray(clip[1]) * spacing
-        else:
-            box_lo, box_hi = volume.box_min, volume.box_max
-        if not self.footprint:
-            x0, y0, rw, rh = 0, 0, settings.width, settings.height
-        elif nothing_visible:
-            x0, y0, rw, rh = 0, 0, 0, 0
-        else:
-            x0, y0, rw, rh = box_footprint(basis, box_lo, box_hi)
+        clip = cut_box(box, self.visible_box and kernel_variant in CLIPPED_VARIANTS)
+        x0, y0, rw, rh = (clip_footprint(basis, volume, clip) if self.footprint
+                          else (0, 0, settings.width, settings.height))
         if window is not None:
             x0, y0, rw, rh = intersect((x0, y0, rw, rh), window)
         out_buf, count_buf = self._output_buffers(settings.width, settings.height, rw, rh)

@@ -14,39 +14,16 @@ import time
 import numpy as np
 
 from ..bricks import device_value_error, slot_ranges, visible_bricks
-from ..camera import box_footprint
 from ..errors import DeviceError, SettingsError
 from ..scene import SceneItem
 from ..settings import RenderSettings
 from ..sparse import from_dense
 from ..transfer import LUT_SIZE
 from .programs import launch
-from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, intersect, make_params
+from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, clip_footprint, cut_box, intersect, make_params
 
 #: Volumes one scene kernel marches together (private arrays of this size in the kernel).
 MAX_VOLUMES = 8
-
-
-#: The cut box of a volume with nothing visible: outside its box, so every ray misses it.
-NOTHING = ((-1.5,) * 3, (-1.5,) * 3)
-
-
-def _clip(renderer, box):
-    """The box a volume's rays are cut to (index coordinates), ``None`` for the whole box, or :data:`NOTHING`.
-
-    ``box`` is the volume's :meth:`~..sparse.SparseVolume.visible_box`, found once per packed scene.
-    """
-    if not renderer.visible_box:
-        return None
-    return NOTHING if box is None else box
-
-
-def _world_box(volume, clip) -> tuple[np.ndarray, np.ndarray]:
-    """World corners of the cut box (of the whole box when ``clip`` is ``None``)."""
-    if clip is None:
-        return volume.box_min, volume.box_max
-    spacing, origin = np.asarray(volume.spacing), np.asarray(volume.origin)
-    return origin + np.asarray(clip[0]) * spacing, origin + np.asarray(clip[1]) * spacing
 
 
 def _key(items: list[SceneItem], tables: list[np.ndarray]) -> tuple:
@@ -124,9 +101,8 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
     tables = [item.table(settings) for item in items]
     packed = _pack(renderer, items, tables)
     bases = [item.local_camera(camera).basis(settings.width, settings.height) for item in items]
-    clips = [_clip(renderer, box) for box in packed["boxes"]]
-    rects = [box_footprint(b, *_world_box(v, clip)) if clip != NOTHING else (0, 0, 0, 0)
-             for b, v, clip in zip(bases, packed["bricks"], clips)]
+    clips = [cut_box(box, renderer.visible_box) for box in packed["boxes"]]  # each volume's visible bricks' box
+    rects = [clip_footprint(b, v, clip) for b, v, clip in zip(bases, packed["bricks"], clips)]
     rects = [r for r in rects if r[2] and r[3]]
     if rects:
         x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
