@@ -40,6 +40,11 @@ separate records' type (``uint``, ``short4``) where they were faster by :data:`R
 (:func:`addon.core.opencl.devices.preferred_records`), and the storage comparison's compact side
 uses them, so float32 must beat the fastest compact form.
 
+On a CPU that ``cpu_drivers.json`` already has an entry for, each of these choices stands against
+that entry's instead of the fixed standing defaults (:func:`committed_choice`): a run changes a
+committed choice only where it measures another one faster by that choice's margin, so the
+defaults do not flip with the noise of each run.
+
 Standalone: ``python -m bench.drivers [--quick] [--out DIR] [--save-choice]`` from the project root.
 """
 
@@ -131,9 +136,53 @@ CHOSEN_FOR: tuple[str, ...] = ("FAST", "AUTO")
 #: only, so the choice is the same.
 CHOSEN_ONLY_LANES: tuple[int, ...] = (1,)
 
-#: The standing defaults, kept unless a measurement beats them by :data:`MARGIN` (lanes: :data:`LANES_MARGIN`).
+#: The standing defaults, kept unless a measurement beats them by :data:`MARGIN` (lanes: :data:`LANES_MARGIN`),
+#: on a CPU that ``cpu_drivers.json`` has no entry for; on one it has, that entry's choices stand instead
+#: (:func:`committed_choice`).
 STANDING_DRIVER = "Portable Computing Language"
 STANDING_LANES = 8
+STANDING_STORAGE = "compact"
+STANDING_RECORDS = "separate"
+STANDING_PACKET_ROWS = 1
+
+
+def committed_choice(found, path: Path | None = None) -> dict:
+    """The choice ``cpu_drivers.json`` holds for the CPU of the devices ``found``, as each choice's standing.
+
+    A measurement replaces a standing choice only where it beats it by that choice's margin, so a
+    committed choice stays until a run measures something clearly faster, instead of flipping with
+    every run's noise: three runs within six hours on the AMD EPYC put PoCL's 4 x 2 and 2 x 4 packets
+    within x1.03 of each other, in both orders, and Intel's fused records for 8-bit volumes at x1.26,
+    x1.10 and x1.03 over separate ones.  Without an entry for this CPU (another CPU's entry is not
+    this machine's measurement) the fixed standing defaults above stand.
+
+    Returns
+    -------
+    dict
+        ``{}``, or ``cpu``, ``date``, ``order`` and ``drivers`` (platform -> its committed lanes, storage,
+        records and packet choices) of the entry.  ``found``: (platform, device) pairs; ``path``: the
+        choice file (default the core's, read afresh).
+    """
+    from addon.core.opencl.devices import MEASURED_PATH, measured_cpu_drivers
+
+    if not found:
+        return {}
+    entry = measured_cpu_drivers(Path(path or MEASURED_PATH), device=found[0][1])
+    if not entry.get("matched"):
+        return {}
+    return {"cpu": entry.get("cpu"), "date": entry.get("date"), "order": list(entry.get("order") or []),
+            "drivers": {p: d for p, d in entry["drivers"].items() if isinstance(d, dict)}}
+
+
+def _standing(committed: dict | None, platform: str, field: str, kind: str | None, default, allowed):
+    """The standing value of one choice (``field`` of ``platform``, per gradient ``kind`` where given) and
+    where it comes from: the committed entry's where it holds an ``allowed`` value, else ``default``."""
+    got = ((committed or {}).get("drivers") or {}).get(platform, {}).get(field)
+    if kind is not None:
+        got = got.get(kind) if isinstance(got, dict) else None
+    if got in allowed:
+        return got, "committed"
+    return default, "standing"
 
 
 def _log(text: str) -> None:
@@ -298,15 +347,18 @@ def drivers(plan: Plan, out: Path, device) -> dict:
                     f"{k[0]} {statistics.median(times[k]):.4f} s" for k in keys if k in times))
     for renderer in renderers.values():
         renderer.release()
-    partial = {"rows": rows}
+    # each choice stands against this CPU's committed one: it changes where a measurement clearly beats it
+    committed = {} if plan.quick else committed_choice(found)
+    partial = {"rows": rows, "committed": committed}
     lanes_for = {p: d["lanes"] for p, d in choose(partial)["drivers"].items()}
     # the packet shape before the storage: which storage reads faster depends on how the packets walk it
     packet_rows = _packet_shape_rows(found, lanes_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
-    rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows).items() if e["packet_lanes"] == lanes_for.get(p)}
+    rows_for = {p: e["packet_rows"] for p, e in choose_packet(packet_rows, committed).items()
+                if e["packet_lanes"] == lanes_for.get(p)}
     # fused records before the storage: float32 must beat the fastest compact form to replace it
     records_rows = _records_rows(found, lanes_for, rows_for, vols, settings, max(repeats, 5) if not plan.quick else 1)
     fused_for = {p: frozenset(kind for kind, c in e["records"].items() if c == "fused")
-                 for p, e in choose_records(records_rows).items()}
+                 for p, e in choose_records(records_rows, committed).items()}
     storage_rows = _storage_rows(found, lanes_for, rows_for, fused_for, vols, settings,
                                  max(repeats, 5) if not plan.quick else 1)
     results = {"devices": {name: describe(dev) for name, dev in found}, "lanes": list(LANES),
@@ -319,6 +371,10 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     results["storage_rows"] = storage_rows
     results["records_rows"] = records_rows
     results["packet_rows"] = packet_rows
+    results["committed"] = committed
+    if committed:
+        notes.append(f"each choice stands against the committed one of {committed['cpu']} ({committed['date']}, "
+                     "cpu_drivers.json) and changes only where a measurement beats it by its margin")
     results["choice"] = choose(results)
     return results
 
@@ -453,15 +509,18 @@ def _packet_shape_rows(found, lanes_for: dict, vols, settings: RenderSettings, r
     return rows
 
 
-def choose_packet(packet_rows: list[dict]) -> dict:
+def choose_packet(packet_rows: list[dict], committed: dict | None = None) -> dict:
     """Per driver: the packet rows with the lowest geometric mean of kernel times over the cases that
-    every shape rendered, where it beats one row by :data:`PACKET_MARGIN`; else one row.
+    every shape rendered, where it beats the standing shape by :data:`PACKET_MARGIN`; else the standing
+    shape: the committed one (``committed``: :func:`committed_choice`) where it was chosen at the lanes
+    measured and was rendered here, else one row.
 
     Returns
     -------
     dict
         platform -> ``{"packet_rows", "packet_lanes", "packet_s": {rows: s}, "packet_lane_use": {rows:
-        geometric mean of the renders' lane use}, "packet_cases"}``.
+        geometric mean of the renders' lane use}, "packet_cases", "packet_standing": rows,
+        "packet_standing_from": "committed" or "standing"}``.
     """
     groups: dict[str, dict[tuple, dict[int, dict]]] = {}
     for r in packet_rows:
@@ -476,59 +535,72 @@ def choose_packet(packet_rows: list[dict]) -> dict:
         geo = {n: _geomean([by_case[c][n]["kernel_s"] for c in cases]) for n in shapes}
         use = {n: _geomean(u) for n in shapes
                if (u := [by_case[c][n]["lane_use"] for c in cases if by_case[c][n].get("lane_use")])}
+        lanes = by_case[cases[0]][1]["lanes"]
+        at_lanes = ((committed or {}).get("drivers") or {}).get(platform, {}).get("packet_lanes") == lanes
+        standing, source = _standing(committed if at_lanes else None, platform, "packet_rows", None,
+                                     STANDING_PACKET_ROWS, shapes)
         best = min(shapes, key=lambda n: geo[n])
-        if geo[1] < PACKET_MARGIN * geo[best]:
-            best = 1  # not clearly beaten
-        out[platform] = {"packet_rows": best, "packet_lanes": by_case[cases[0]][best]["lanes"],
+        if geo[standing] < PACKET_MARGIN * geo[best]:
+            best = standing  # not clearly beaten
+        out[platform] = {"packet_rows": best, "packet_lanes": lanes,
                          "packet_s": {str(n): geo[n] for n in shapes},
-                         "packet_lane_use": {str(n): use[n] for n in use}, "packet_cases": len(cases)}
+                         "packet_lane_use": {str(n): use[n] for n in use}, "packet_cases": len(cases),
+                         "packet_standing": standing, "packet_standing_from": source}
     return out
 
 
-def choose_storage(storage_rows: list[dict]) -> dict:
-    """Per driver, per compact gradient type: ``"float"`` where float32 beat compact storage by
-    :data:`STORAGE_MARGIN` in geometric mean on every volume of that type, else ``"compact"``.
+def choose_storage(storage_rows: list[dict], committed: dict | None = None) -> dict:
+    """Per driver, per compact gradient type: the storage that beat the standing one by
+    :data:`STORAGE_MARGIN` in geometric mean on every volume of that type, else the standing one: the
+    committed choice (``committed``: :func:`committed_choice`), else ``"compact"``.
 
     Returns
     -------
     dict
-        platform -> ``{"storage": {type: choice}, "storage_s": {type: {"compact": s, "float": s}}}``;
-        volumes without a gradient volume (float32 data, six reads) decide nothing.
+        platform -> ``{"storage": {type: choice}, "storage_s": {type: {"compact": s, "float": s, "volumes":
+        [...], "standing": choice, "standing_from": "committed" or "standing"}}}``; volumes without a
+        gradient volume (float32 data, six reads) decide nothing.
     """
     rows = [r for r in storage_rows
             if r.get("gradient_type") and r["compact_type"] != "float" and r["compact_s"] and r["float_s"]]
-    return _choose_between(rows, "compact", "float", STORAGE_MARGIN, "storage")
+    return _choose_between(rows, (STANDING_STORAGE, "float"), STORAGE_MARGIN, "storage", committed)
 
 
-def choose_records(records_rows: list[dict]) -> dict:
-    """Per driver, per gradient type: ``"fused"`` where fused records beat separate ones by :data:`RECORDS_MARGIN`
-    in geometric mean on every volume measured, else ``"separate"``.
+def choose_records(records_rows: list[dict], committed: dict | None = None) -> dict:
+    """Per driver, per gradient type: the records that beat the standing ones by :data:`RECORDS_MARGIN` in
+    geometric mean on every volume measured, else the standing ones: the committed choice
+    (``committed``: :func:`committed_choice`), else ``"separate"``.
 
     Returns
     -------
     dict
-        platform -> ``{"records": {type: choice}, "records_s": {type: {"separate": s, "fused": s, "volumes": [...]}}}``.
+        platform -> ``{"records": {type: choice}, "records_s": {type: {"separate": s, "fused": s, "volumes": [...],
+        "standing": choice, "standing_from": ...}}}``.
     """
     rows = [r for r in records_rows if r.get("separate_s") and r.get("fused_s")]
-    return _choose_between(rows, "separate", "fused", RECORDS_MARGIN, "records")
+    return _choose_between(rows, (STANDING_RECORDS, "fused"), RECORDS_MARGIN, "records", committed)
 
 
-def _choose_between(rows: list[dict], standing: str, rival: str, margin: float, field: str) -> dict:
-    """Per (platform, gradient type): ``rival`` where its ``<rival>_s`` beat ``<standing>_s`` by ``margin`` in
-    geometric mean on every volume, else ``standing``; ``field`` names the choice and ``field + "_s"`` its times."""
-    groups: dict[tuple, dict[str, list[tuple[float, float]]]] = {}
+def _choose_between(rows: list[dict], options: tuple[str, str], margin: float, field: str,
+                    committed: dict | None) -> dict:
+    """Per (platform, gradient type), of the two ``options`` (the fixed standing one first): the other one
+    where its ``<option>_s`` beat the standing one's by ``margin`` in geometric mean on every volume, else
+    the standing one, which is the committed choice where there is one; ``field`` names the choice and
+    ``field + "_s"`` its times."""
+    groups: dict[tuple, dict[str, list[dict]]] = {}
     for r in rows:
-        groups.setdefault((r["platform"], r["gradient_type"]), {}).setdefault(r["volume"], []).append(
-            (r[f"{standing}_s"], r[f"{rival}_s"]))
+        groups.setdefault((r["platform"], r["gradient_type"]), {}).setdefault(r["volume"], []).append(r)
     out: dict[str, dict] = {}
     for (platform, kind), by_volume in sorted(groups.items()):
-        wins = all(_geomean([a for a, _ in pairs]) > margin * _geomean([b for _, b in pairs])
-                   for pairs in by_volume.values())
-        pairs = [p for ps in by_volume.values() for p in ps]
+        standing, source = _standing(committed, platform, field, kind, options[0], options)
+        rival = options[1] if standing == options[0] else options[0]
+        wins = all(_geomean([r[f"{standing}_s"] for r in rs]) > margin * _geomean([r[f"{rival}_s"] for r in rs])
+                   for rs in by_volume.values())
+        every = [r for rs in by_volume.values() for r in rs]
         entry = out.setdefault(platform, {field: {}, f"{field}_s": {}})
         entry[field][kind] = rival if wins else standing
-        entry[f"{field}_s"][kind] = {standing: _geomean([a for a, _ in pairs]), rival: _geomean([b for _, b in pairs]),
-                                     "volumes": sorted(by_volume)}
+        entry[f"{field}_s"][kind] = {**{o: _geomean([r[f"{o}_s"] for r in every]) for o in options},
+                                     "volumes": sorted(by_volume), "standing": standing, "standing_from": source}
     return out
 
 
@@ -541,7 +613,9 @@ def choose(results: dict) -> dict:
 
     Only (volume, variant) cases of :data:`CHOSEN_FOR` that every driver and lane count rendered are
     compared, so a failure on one driver does not make it look fast, and BVR's 1-lane speed (which
-    nobody renders for speed) does not decide the default.
+    nobody renders for speed) does not decide the default.  Each choice stands against the committed
+    one in ``results["committed"]`` (:func:`committed_choice`) where there is one, else against the
+    fixed standing defaults, and changes only where a measurement beats it by its margin.
 
     Returns
     -------
@@ -560,61 +634,78 @@ def choose(results: dict) -> dict:
     drivers: dict[str, dict] = {}
     if not cases:
         return {"drivers": {}, "order": [], "cases": 0, "reasons": ["nothing rendered on every driver"]}
+    committed = results.get("committed") or None
     quoted = QUOTED_VOLUME if any(c[0] == QUOTED_VOLUME for c in cases) else cases[0][0]
     for platform in sorted({p for p, _ in combos}):
         lanes_list = sorted(n for p, n in combos if p == platform)
         geo = {n: _geomean([by_case[c][(platform, n)] for c in cases]) for n in lanes_list}
         fast = {n: by_case[(quoted, "FAST")][(platform, n)] for n in lanes_list if (quoted, "FAST") in cases}
+        standing, source = _standing(committed, platform, "lanes", None, STANDING_LANES, lanes_list)
         best = min(lanes_list, key=lambda n: geo[n])
-        if STANDING_LANES in geo and geo[STANDING_LANES] < LANES_MARGIN * geo[best]:
-            best = STANDING_LANES  # not clearly beaten
+        if standing in geo and geo[standing] < LANES_MARGIN * geo[best]:
+            best = standing  # not clearly beaten
         drivers[platform] = {"lanes": best, "geomean_s": {str(n): geo[n] for n in lanes_list},
-                             "fast_s": {str(n): fast[n] for n in fast}}
+                             "fast_s": {str(n): fast[n] for n in fast}, "lanes_standing": standing,
+                             "lanes_standing_from": source}
     at_best = {p: d["geomean_s"][str(d["lanes"])] for p, d in drivers.items()}
     order = sorted(drivers, key=lambda p: at_best[p])
-    standing = STANDING_DRIVER in at_best and order[0] != STANDING_DRIVER
-    if standing and at_best[STANDING_DRIVER] < MARGIN * at_best[order[0]]:
-        order.remove(STANDING_DRIVER)
-        order.insert(0, STANDING_DRIVER)
+    first = ((committed or {}).get("order") or [None])[0]
+    standing_driver, driver_from = (first, "committed") if first in at_best else (STANDING_DRIVER, "standing")
+    if standing_driver in at_best and order[0] != standing_driver \
+            and at_best[standing_driver] < MARGIN * at_best[order[0]]:
+        order.remove(standing_driver)
+        order.insert(0, standing_driver)
     reasons = []
     for p in order:
         d = drivers[p]
         reasons.append(f"{p}: {d['lanes']} lane{'s' if d['lanes'] > 1 else ''} (geometric mean of "
                        f"{'/'.join(CHOSEN_FOR)} over {len(cases)} cases: " + ", ".join(
             f"{n} lane(s) {t:.3f} s" for n, t in d["geomean_s"].items())
-                       + f"; another count than {STANDING_LANES} needs x{LANES_MARGIN:.2f})")
+                       + f"; another count than {_said(d['lanes_standing'], d['lanes_standing_from'])} needs "
+                         f"x{LANES_MARGIN:.2f})")
     if len(order) > 1:
         a, b = at_best[order[0]], at_best[order[1]]
         lead = (f"x{b / a:.2f} faster than {order[1]}" if a <= b else
                 f"{order[1]} is only x{a / b:.2f} faster, within the x{MARGIN:.2f} the times moved by")
-        reasons.append(f"default CPU driver {order[0]}: {lead} at their best lanes")
-    for platform, entry in choose_storage(results.get("storage_rows") or []).items():
+        reasons.append(f"default CPU driver {order[0]}: {lead} at their best lanes"
+                       + (" (the committed default)" if order[0] == standing_driver and driver_from == "committed"
+                          else ""))
+    for platform, entry in choose_storage(results.get("storage_rows") or [], committed).items():
         if platform in drivers:
             drivers[platform].update(entry)
             for kind, pick in entry["storage"].items():
                 t = entry["storage_s"][kind]
+                other = "compact" if t["standing"] == "float" else "float32"
                 reasons.append(f"{platform}, volumes with {kind} gradients ({', '.join(t['volumes'])}): {pick} storage "
-                               f"(FAST/AUTO compact {t['compact']:.3f} s, float32 {t['float']:.3f} s; float32 needs "
-                               f"x{STORAGE_MARGIN:.2f})")
-    for platform, entry in choose_records(results.get("records_rows") or []).items():
+                               f"(FAST/AUTO compact {t['compact']:.3f} s, float32 {t['float']:.3f} s; {other} needs "
+                               f"x{STORAGE_MARGIN:.2f} over {_said(t['standing'], t['standing_from'])})")
+    for platform, entry in choose_records(results.get("records_rows") or [], committed).items():
         if platform in drivers:
             drivers[platform].update(entry)
             for kind, pick in entry["records"].items():
                 t = entry["records_s"][kind]
+                other = "separate" if t["standing"] == "fused" else "fused"
                 reasons.append(f"{platform}, {kind} gradient volumes ({', '.join(t['volumes'])}): {pick} records "
-                               f"(FAST/AUTO separate {t['separate']:.3f} s, fused {t['fused']:.3f} s; fused needs "
-                               f"x{RECORDS_MARGIN:.2f})")
-    for platform, entry in choose_packet(results.get("packet_rows") or []).items():
+                               f"(FAST/AUTO separate {t['separate']:.3f} s, fused {t['fused']:.3f} s; {other} needs "
+                               f"x{RECORDS_MARGIN:.2f} over {_said(t['standing'], t['standing_from'])})")
+    for platform, entry in choose_packet(results.get("packet_rows") or [], committed).items():
         if platform in drivers and entry["packet_lanes"] == drivers[platform]["lanes"]:
             drivers[platform].update(entry)
             lanes, best, geo = entry["packet_lanes"], entry["packet_rows"], entry["packet_s"]
+            rows = entry["packet_standing"]
+            standing = _said(f"{lanes // rows}x{rows}", entry["packet_standing_from"]) if rows > 1 else "one row"
             reasons.append(f"{platform}, {lanes} lanes: packets of {lanes // best}x{best} pixels (geometric mean of "
                            f"every variant over {entry['packet_cases']} cases: " + ", ".join(
                                f"{lanes // int(n)}x{n} {t:.3f} s" for n, t in geo.items())
-                           + f"; another shape than one row needs x{PACKET_MARGIN:.2f})")
+                           + f"; another shape than {standing} needs x{PACKET_MARGIN:.2f})")
     return {"drivers": drivers, "order": order, "cases": len(cases), "quoted_volume": quoted, "margin": MARGIN,
             "lanes_margin": LANES_MARGIN, "storage_margin": STORAGE_MARGIN, "records_margin": RECORDS_MARGIN, "packet_margin": PACKET_MARGIN,
             "reasons": reasons}
+
+
+def _said(value, source: str) -> str:
+    """A standing choice as the reasons name it: ``the committed 4x2``, or the fixed default alone."""
+    return f"the committed {value}" if source == "committed" else str(value)
 
 
 def choice_file(results: dict, host: dict) -> dict:

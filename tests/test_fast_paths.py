@@ -664,6 +664,82 @@ def test_the_packet_choice_needs_its_margin():
     assert "packet_rows" not in choose({"rows": lanes_rows, "packet_rows": other})["drivers"]["P"]
 
 
+def test_a_committed_choice_changes_only_where_a_run_beats_it_by_its_margin(device, tmp_path):
+    from addon.core.opencl import devices
+    from bench.drivers import (
+        LANES_MARGIN,
+        MARGIN,
+        PACKET_MARGIN,
+        RECORDS_MARGIN,
+        STORAGE_MARGIN,
+        choose,
+        choose_packet,
+        choose_records,
+        choose_storage,
+        committed_choice,
+    )
+
+    p, q = "P", "Q"
+    committed = {"order": [q, p], "drivers": {
+        p: {"lanes": 16, "storage": {"short4": "float"}, "records": {"short4": "fused"}, "packet_rows": 4,
+            "packet_lanes": 8},
+        q: {"lanes": 8, "storage": {"short4": "odd"}}}}  # a value that is no option: the fixed default stands
+
+    def storage(compact_s, float_s, platform=p):
+        return {"volume": "a", "variant": "FAST", "platform": platform, "lanes": 8, "compact_type": "short",
+                "gradient_type": "short4", "compact_s": compact_s, "float_s": float_s}
+
+    # float32 committed: compact must now beat it by the margin, the way float32 had to beat compact
+    kept = choose_storage([storage(0.30 / (STORAGE_MARGIN - 0.02), 0.30)], committed)[p]
+    assert kept["storage"]["short4"] == "float"
+    assert kept["storage_s"]["short4"]["standing"] == "float" and kept["storage_s"]["short4"]["standing_from"] == "committed"
+    assert choose_storage([storage(0.30 / (STORAGE_MARGIN + 0.02), 0.30)], committed)[p]["storage"]["short4"] == "compact"
+    assert choose_storage([storage(0.30 / (STORAGE_MARGIN - 0.02), 0.30)])[p]["storage"]["short4"] == "compact"
+    odd = choose_storage([storage(0.30, 0.30 / (STORAGE_MARGIN - 0.02), q)], committed)[q]
+    assert odd["storage"]["short4"] == "compact" and odd["storage_s"]["short4"]["standing_from"] == "standing"
+
+    def records(separate_s, fused_s):
+        return {"volume": "a", "variant": "FAST", "platform": p, "lanes": 8, "values": "short",
+                "gradient_type": "short4", "separate_s": separate_s, "fused_s": fused_s}
+
+    assert choose_records([records(0.30, 0.30 * (RECORDS_MARGIN - 0.02))], committed)[p]["records"]["short4"] == "fused"
+    assert choose_records([records(0.30, 0.30 * (RECORDS_MARGIN + 0.02))], committed)[p]["records"]["short4"] == "separate"
+
+    def shapes(times, lanes=8):
+        return [{"volume": case, "variant": "FAST", "platform": p, "lanes": lanes, "packet_rows": n, "kernel_s": t,
+                 "lane_use": 0.9, "max_abs_diff": 0.0} for case in ("a", "b") for n, t in zip((1, 2, 4), times)]
+
+    close = (0.30, 0.25 / (PACKET_MARGIN - 0.01), 0.25)  # 4 x 2 a little faster than the committed 2 x 4
+    assert choose_packet(shapes(close), committed)[p]["packet_rows"] == 4
+    assert choose_packet(shapes(close))[p]["packet_rows"] == 2  # against one row, the fastest shape
+    assert choose_packet(shapes((0.30, 0.25 / (PACKET_MARGIN + 0.01), 0.25)), committed)[p]["packet_rows"] == 2
+    # a shape committed at other lanes is not this one's standing: one row is
+    assert choose_packet(shapes(close, lanes=16), committed)[p]["packet_standing"] == 1
+
+    def lanes_rows(times):
+        return [{"volume": v, "variant": var, "platform": platform, "lanes": n, "kernel_s": t}
+                for v in ("a", "b") for var in ("FAST", "AUTO") for (platform, n), t in times.items()]
+
+    # the committed 16 lanes and the committed driver Q stay within their margins; the fixed defaults would not
+    p16 = 0.30 / (LANES_MARGIN - 0.02)  # a little faster than 8 lanes: not enough to leave the fixed 8
+    times = {(p, 8): 0.30, (p, 16): p16, (q, 8): p16 * (MARGIN - 0.02)}  # Q a little slower than P
+    held = choose({"rows": lanes_rows(times), "committed": committed})
+    fixed = choose({"rows": lanes_rows(times)})
+    assert held["drivers"][p]["lanes"] == 16 and fixed["drivers"][p]["lanes"] == 8
+    assert held["order"][0] == q and "the committed default" in held["reasons"][-1]
+    assert any("another count than the committed 16" in r for r in held["reasons"])
+    # the committed entry is this CPU's only: another CPU's entry is no standing
+    name, cpu = device.platform.name.strip(), devices.cpu_model(device)
+    path = tmp_path / "cpu_drivers.json"
+    mine = {"cpu": cpu, "date": "2026-01-01", "order": [name], "drivers": {name: {"lanes": 8, "packet_rows": 2}}}
+    path.write_text(json.dumps({"machines": [{**mine, "cpu": "Other CPU"}, mine]}))
+    got = committed_choice([(name, device)], path)
+    assert got["cpu"] == cpu and got["drivers"][name]["packet_rows"] == 2 and got["order"] == [name]
+    path.write_text(json.dumps({"machines": [{**mine, "cpu": "Other CPU"}]}))
+    assert committed_choice([(name, device)], path) == {}
+    assert committed_choice([], path) == {}
+
+
 def test_renders_report_their_lane_use(device):
     volume = shell(32)
     camera = Camera.orbit_volume(volume, 30.0, 20.0)
