@@ -65,6 +65,11 @@ VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c0
     return c0 + (c1 - c0) * q->wz;
 }
 
+/* The two words of lane l's 8-byte record g[l], for LANE_VECTOR (lanes.h: vectors built from the
+ * lanes' scalars in registers, not through a union). */
+#define RECORD_LO(l) ((int)g[l].x)
+#define RECORD_HI(l) ((int)g[l].y)
+
 #if GRADIENT_FUSED
 /* The eight corner records of every lane's cell, into the Grid: one 8-byte load per corner and
  * lane, the same load the gradient read makes, so the sample and the shading of the same point
@@ -76,6 +81,9 @@ VR_INLINE void load_records(Grid *G, const Cell *q)
     vi corner[8] = {b, b + q->sx, b + q->sy, b + q->sy + q->sx,
                     b + q->sz, b + q->sz + q->sx, b + q->sz + q->sy, b + q->sz + q->sy + q->sx};
     for (int c = 0; c < 8; ++c) {
+        /* Through unions, unlike the other gathers (lanes.h, LANE_VECTOR): vectors built in registers
+         * made FAST and AUTO x1.14 to x1.25 slower here (16-bit CTs, PoCL on the EPYC), the
+         * sixteen vectors of a cell's records being more than the registers hold. */
         uvi i, lo, hi;
         i.v = corner[c];
         for (int l = 0; l < LANES; ++l) {
@@ -137,33 +145,34 @@ VR_INLINE Vec3 gather_gradient(__global const GRAD_T *grad, vi index)
     uvi i;
     i.v = index;
 #if GRAD_PACKED   /* three signed 10-bit fields, x lowest: shift each to the top, then back with its sign */
-    uvi w;
-    for (int l = 0; l < LANES; ++l) w.a[l] = (int)grad[i.a[l]];
-    Vec3 r = {TO_VF((w.v << 22) >> 22), TO_VF((w.v << 12) >> 22), TO_VF((w.v << 2) >> 22)};
+#define WORD_LANE(l) ((int)grad[i.a[l]])
+    vi w = LANE_VECTOR(vi, WORD_LANE);
+#undef WORD_LANE
+    Vec3 r = {TO_VF((w << 22) >> 22), TO_VF((w << 12) >> 22), TO_VF((w << 2) >> 22)};
 #elif GRAD_INT && defined(__ENDIAN_LITTLE__)
     /* One 8-byte load per lane, (x | y << 16, z | w << 16), the fields split on whole vectors: three
      * 2-byte loads per lane cost more (abdomen CT: FAST x1.10, BVR x1.06, the same image, PoCL on Zen). */
-    uvi lo, hi;
     __global const uint2 *g2 = (__global const uint2 *)grad;
-    for (int l = 0; l < LANES; ++l) {
-        uint2 g = g2[i.a[l]];
-        lo.a[l] = (int)g.x; hi.a[l] = (int)g.y;
-    }
-    Vec3 r = unpack_short4(lo.v, hi.v);
-#elif GRAD_INT
-    uvi gx, gy, gz;
-    for (int l = 0; l < LANES; ++l) {
-        GRAD_T g = grad[i.a[l]];
-        gx.a[l] = g.x; gy.a[l] = g.y; gz.a[l] = g.z;
-    }
-    Vec3 r = {TO_VF(gx.v), TO_VF(gy.v), TO_VF(gz.v)};
+    uint2 g[LANES];
+    for (int l = 0; l < LANES; ++l) g[l] = g2[i.a[l]];
+    Vec3 r = unpack_short4(LANE_VECTOR(vi, RECORD_LO), LANE_VECTOR(vi, RECORD_HI));
 #else
-    uvf gx, gy, gz;
-    for (int l = 0; l < LANES; ++l) {
-        GRAD_T g = grad[i.a[l]];
-        gx.a[l] = g.x; gy.a[l] = g.y; gz.a[l] = g.z;
-    }
-    Vec3 r = {gx.v, gy.v, gz.v};
+    GRAD_T g[LANES];
+    for (int l = 0; l < LANES; ++l) g[l] = grad[i.a[l]];
+#if GRAD_INT   /* short components, widened to each lane's int */
+#define GRAD_X(l) ((int)g[l].x)
+#define GRAD_Y(l) ((int)g[l].y)
+#define GRAD_Z(l) ((int)g[l].z)
+    Vec3 r = {TO_VF(LANE_VECTOR(vi, GRAD_X)), TO_VF(LANE_VECTOR(vi, GRAD_Y)), TO_VF(LANE_VECTOR(vi, GRAD_Z))};
+#else
+#define GRAD_X(l) g[l].x
+#define GRAD_Y(l) g[l].y
+#define GRAD_Z(l) g[l].z
+    Vec3 r = {LANE_VECTOR(vf, GRAD_X), LANE_VECTOR(vf, GRAD_Y), LANE_VECTOR(vf, GRAD_Z)};
+#endif
+#undef GRAD_X
+#undef GRAD_Y
+#undef GRAD_Z
 #endif
     return r;
 }
@@ -262,19 +271,24 @@ VR_INLINE vi region_packet(Grid *G, const Params *P, __global const uchar *visib
     uvi b, c;
     b.v = (bz * P->bricks.y + by) * P->bricks.x + bx;
     c.v = P->bricks.x * P->bricks.y * P->bricks.z + (((bz >> shift) * my + (by >> shift)) * mx + (bx >> shift));
-    uvi seen, coarse;
+    int cs[LANES], bs[LANES];   /* per lane: its macrocell's flag, then its brick's */
     for (int l = 0; l < LANES; ++l) {
-        coarse.a[l] = visible[c.a[l]];
-        seen.a[l] = coarse.a[l] ? visible[b.a[l]] : 0;
+        cs[l] = visible[c.a[l]];
+        bs[l] = cs[l] ? visible[b.a[l]] : 0;
     }
-    vi whole = MASK(coarse.v == 0);
+#define COARSE_LANE(l) cs[l]
+#define SEEN_LANE(l) bs[l]
+    vi coarse = LANE_VECTOR(vi, COARSE_LANE), seen = LANE_VECTOR(vi, SEEN_LANE);
+#undef COARSE_LANE
+#undef SEEN_LANE
+    vi whole = MASK(coarse == 0);
     vi mask = whole ? (vi)(~(m - 1)) : (vi)(~0);
     float msize = size * (float)m;
     r->x = TO_VF(bx & mask) * size - 0.5f;
     r->y = TO_VF(by & mask) * size - 0.5f;
     r->z = TO_VF(bz & mask) * size - 0.5f;
     r->size = whole ? (vf)(msize) : (vf)(size);
-    return seen.v;
+    return seen;
 }
 
 #endif /* DENSE_H */

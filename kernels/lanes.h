@@ -69,8 +69,10 @@ typedef union { vi v; int a[LANES]; } uvi;
 /* A vector of type T from the lanes' scalars f(0) .. f(LANES - 1), as a vector literal, which the
  * compilers build in registers.  Writing a union's lanes and reading it back as one vector goes
  * through the stack instead, where the wide load waits for the narrow stores to retire (no store
- * forwarding): classify_packet went 5% faster on PoCL this way (Zen, AVX2).  Where a compiler
- * already turns the union's lane loads into inserts (gather) it changes nothing. */
+ * forwarding).  Every gather builds its vectors this way: PoCL's bare trilinear read of the engine
+ * and abdomen CTs went from 182-199 to 329-361 M samples/s (AMD EPYC, AVX2, 8 lanes, alternated);
+ * classify_packet went 5% faster.  Reading lanes out of a union (a wide store, narrow loads) is
+ * forwarded, and stays. */
 #if LANES == 16
 #define LANE_VECTOR(T, f) ((T)(f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7), \
                            f(8), f(9), f(10), f(11), f(12), f(13), f(14), f(15)))
@@ -183,10 +185,10 @@ typedef struct { vf x, y, z, size; } Region;
 VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
 {
     uvi i;
-    uvf r;
     i.v = index;
-    for (int l = 0; l < LANES; ++l) r.a[l] = to_unit(vol[i.a[l]], P);
-    return r.v;
+#define GATHER_LANE(l) to_unit(vol[i.a[l]], P)
+    return LANE_VECTOR(vf, GATHER_LANE);
+#undef GATHER_LANE
 }
 
 /* Where the voxels are: the dense box or the sparse atlas.  Each header defines

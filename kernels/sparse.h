@@ -31,10 +31,11 @@ VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index,
 /* Lane-wise gather of index entries. */
 VR_INLINE vi gather_index(__global const int *index, vi at)
 {
-    uvi i, r;
+    uvi i;
     i.v = at;
-    for (int l = 0; l < LANES; ++l) r.a[l] = index[i.a[l]];
-    return r.v;
+#define INDEX_LANE(l) index[i.a[l]]
+    return LANE_VECTOR(vi, INDEX_LANE);
+#undef INDEX_LANE
 }
 
 /* Slot of the brick holding each lane's grid voxel (gx, gy, gz); *uniform: its whole cell is that
@@ -98,16 +99,18 @@ VR_INLINE vi region_packet(const Grid *G, const Params *P, __global const uchar 
     z = vmin(vmax(z, F0), (vf)(P->dims.z - 1));
     vi gx = TO_VI(x) + P->lead.x, gy = TO_VI(y) + P->lead.y, gz = TO_VI(z) + P->lead.z;
     vi uniform;
-    uvi slot, seen;
+    uvi slot;
     slot.v = slot_packet(G, P, gx, gy, gz, &uniform);
-    for (int l = 0; l < LANES; ++l) seen.a[l] = visible[slot.a[l]];
-    vi whole = uniform & MASK(seen.v == 0);
+#define SEEN_LANE(l) ((int)visible[slot.a[l]])
+    vi seen = LANE_VECTOR(vi, SEEN_LANE);
+#undef SEEN_LANE
+    vi whole = uniform & MASK(seen == 0);
     vi mask = whole ? (vi)(~127) : (vi)(~7);
     r->x = TO_VF((gx & mask) - P->lead.x);
     r->y = TO_VF((gy & mask) - P->lead.y);
     r->z = TO_VF((gz & mask) - P->lead.z);
     r->size = whole ? (vf)(128.0f) : (vf)(8.0f);
-    return seen.v;
+    return seen;
 }
 
 #endif /* SPARSE_H */
