@@ -65,10 +65,36 @@ VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c0
     return c0 + (c1 - c0) * q->wz;
 }
 
-/* The two words of lane l's 8-byte record g[l], for LANE_VECTOR (lanes.h: vectors built from the
- * lanes' scalars in registers, not through a union). */
-#define RECORD_LO(l) ((int)g[l].x)
-#define RECORD_HI(l) ((int)g[l].y)
+/* A vector of every lane's 8-byte record (x | y << 16, z | w << 16 on a little-endian device), built
+ * from the lanes' loads in registers (lanes.h, LANE_VECTOR) and split into its two words on whole
+ * vectors: one 64-bit insert per lane instead of two 32-bit ones.  The fused records of the 16-bit
+ * CTs read x1.2 to x1.3 faster this way than through a union (FAST, AUTO, TVS, BVR; PoCL on the EPYC),
+ * where two vectors of 32-bit words built in registers were slower than the union. */
+#if LANES == 1
+typedef ulong vl;
+#define VL_TO_VI(x) ((int)(x))
+#elif LANES == 4
+typedef ulong4 vl;
+#define VL_TO_VI(x) __builtin_convertvector((x), int4)
+#elif LANES == 8
+typedef ulong8 vl;
+#define VL_TO_VI(x) __builtin_convertvector((x), int8)
+#else
+typedef ulong16 vl;
+#define VL_TO_VI(x) __builtin_convertvector((x), int16)
+#endif
+
+/* Every lane's record at index, as its two words (see vl). */
+VR_INLINE void gather_records(__global const ulong *records, vi index, vi *lo, vi *hi)
+{
+    uvi i;
+    i.v = index;
+#define RECORD_LANE(l) records[i.a[l]]
+    vl r = LANE_VECTOR(vl, RECORD_LANE);
+#undef RECORD_LANE
+    *lo = VL_TO_VI(r);
+    *hi = VL_TO_VI(r >> 32);
+}
 
 #if GRADIENT_FUSED
 /* The eight corner records of every lane's cell, into the Grid: one 8-byte load per corner and
@@ -76,22 +102,11 @@ VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c0
  * share them.  Only the loads go lane by lane. */
 VR_INLINE void load_records(Grid *G, const Cell *q)
 {
-    __global const uint2 *g2 = (__global const uint2 *)G->grad;
+    __global const ulong *g8 = (__global const ulong *)G->grad;
     vi b = q->b;
     vi corner[8] = {b, b + q->sx, b + q->sy, b + q->sy + q->sx,
                     b + q->sz, b + q->sz + q->sx, b + q->sz + q->sy, b + q->sz + q->sy + q->sx};
-    for (int c = 0; c < 8; ++c) {
-        /* Through unions, unlike the other gathers (lanes.h, LANE_VECTOR): vectors built in registers
-         * made FAST and AUTO x1.14 to x1.25 slower here (16-bit CTs, PoCL on the EPYC), the
-         * sixteen vectors of a cell's records being more than the registers hold. */
-        uvi i, lo, hi;
-        i.v = corner[c];
-        for (int l = 0; l < LANES; ++l) {
-            uint2 g = g2[i.a[l]];
-            lo.a[l] = (int)g.x; hi.a[l] = (int)g.y;
-        }
-        G->lo[c] = lo.v; G->hi[c] = hi.v;
-    }
+    for (int c = 0; c < 8; ++c) gather_records(g8, corner[c], &G->lo[c], &G->hi[c]);
 }
 
 /* A record's raw value: the top 16 bits of its second word, with VOXEL_T's sign. */
@@ -152,10 +167,9 @@ VR_INLINE Vec3 gather_gradient(__global const GRAD_T *grad, vi index)
 #elif GRAD_INT && defined(__ENDIAN_LITTLE__)
     /* One 8-byte load per lane, (x | y << 16, z | w << 16), the fields split on whole vectors: three
      * 2-byte loads per lane cost more (abdomen CT: FAST x1.10, BVR x1.06, the same image, PoCL on Zen). */
-    __global const uint2 *g2 = (__global const uint2 *)grad;
-    uint2 g[LANES];
-    for (int l = 0; l < LANES; ++l) g[l] = g2[i.a[l]];
-    Vec3 r = unpack_short4(LANE_VECTOR(vi, RECORD_LO), LANE_VECTOR(vi, RECORD_HI));
+    vi lo, hi;
+    gather_records((__global const ulong *)grad, index, &lo, &hi);
+    Vec3 r = unpack_short4(lo, hi);
 #else
     GRAD_T g[LANES];
     for (int l = 0; l < LANES; ++l) g[l] = grad[i.a[l]];
