@@ -238,6 +238,10 @@ MEASURED_PATH = Path(__file__).with_name("cpu_drivers.json")
 
 _measured: dict | None = None
 
+#: PoCL's platform name: the driver that needs a fixed work-group shape (``renderer.default_local_size``)
+#: and reads unaligned host memory in place (``evic_cl._Runner._host_parts``).
+POCL_PLATFORM = "Portable Computing Language"
+
 #: What PoCL puts before the CPU's own name in its device name (``pthread-AMD EPYC``; newer releases ``cpu-``).
 _POCL_PREFIXES = ("pthread-", "cpu-", "basic-")
 

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import DeviceError, SettingsError
 from ..evic import INTENSITIES, EvicResult, _integral, _units, evic
 from ..volume import Volume
-from .devices import choose_device, import_pyopencl
+from .devices import POCL_PLATFORM, choose_device, import_pyopencl
 from .programs import PROGRAMS
 
 log = logging.getLogger(__name__)
@@ -55,8 +55,6 @@ RUN_CPU = 4096
 RUN_OTHER = 256
 #: Work-group size (a power of two, reduced in local memory).
 WORK_GROUP = 64
-#: The platform that reads unaligned host memory in place (measured; see ``_Runner._host_parts``).
-POCL_PLATFORM = "Portable Computing Language"
 #: Largest device buffer per chunk; bigger volumes go in chunks that carry one voxel of overlap.
 MAX_CHUNK_BYTES = 1 << 30
 

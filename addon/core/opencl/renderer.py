@@ -31,6 +31,7 @@ from ..sparse import STORED_VOXELS, from_dense
 from ..transfer import LUT_SIZE, TransferFunction, visible_span
 from ..volume import Volume
 from .devices import (
+    POCL_PLATFORM,
     PacketChoice,
     describe,
     import_pyopencl,
@@ -112,7 +113,7 @@ class RenderResult:
 def default_local_size(device) -> tuple[int, int] | None:
     """The work-group shape of parallel launches when none is asked for: :data:`POCL_LOCAL_SIZE` on
     PoCL (whose own choice could crash), else ``None`` (the driver picks)."""
-    if device.platform.name.strip() != "Portable Computing Language":
+    if device.platform.name.strip() != POCL_PLATFORM:
         return None
     try:
         sizes = list(device.max_work_item_sizes)
