@@ -4,8 +4,8 @@ One function, :func:`compare_volumes`, serves both ``make bench`` (part ``vtk``)
 and ``make compare`` (:mod:`.compare_cli`).  Per volume, in one process:
 
 1. the scene is set up on both sides (the benchmark's matched settings: the
-   same size, step, :func:`~addon.core.transfer.preset_for` transfer function
-   and :meth:`~addon.core.camera.Camera.orbit_volume` view); VTK renders once
+   same size, step, :func:`~addon.core.look.first_look.preset_for` transfer function
+   and :meth:`~addon.core.render.camera.Camera.orbit_volume` view); VTK renders once
    untimed (it builds its gradient and min/max tables then) and every Volray
    variant renders once untimed (kernel builds, uploads, AUTO's measurements);
 2. every other variant (BVR, ERT, ESS, TVS, RBDV, DELAY) renders ``rounds`` times in a block;
@@ -41,10 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.core.camera import Camera
-from addon.core.settings import AUTO, VARIANTS, RenderSettings
-from addon.core.transfer import preset_for
-from addon.core.volume import Volume
+from addon.core.look.first_look import preset_for
+from addon.core.render.camera import Camera
+from addon.core.render.settings import AUTO, VARIANTS, RenderSettings
+from addon.core.volumes.volume import Volume
 
 #: The colour space both images are compared in (and written to PNG in).
 COLOUR_SPACE = "linear premultiplied RGB over black, 0..1 (no sRGB curve); RMSE over all pixels and 3 channels"
@@ -120,7 +120,7 @@ def compare_volume(volume: Volume, renderer, settings: RenderSettings, peer: Cal
     dict
         The row of ``compare.json`` (``docs/benchmarks.md`` lists its keys).
     """
-    from addon.core.images import write_png
+    from addon.core.measure.images import write_png
 
     name = label or volume.name
     tf, camera = preset_for(volume), Camera.orbit_volume(volume)
@@ -193,7 +193,7 @@ def compare_volumes(volumes: list[tuple[str, Volume]], settings: RenderSettings,
 
     ``peer`` defaults to :class:`.peers_vtk.VtkView`.
     """
-    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.render.pool import parallel_renderer
 
     from .machine import machine
 

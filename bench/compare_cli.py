@@ -28,8 +28,8 @@ import numpy as np
 
 from addon.core import cli
 from addon.core.errors import ReaderError, VolrayError
-from addon.core.settings import RenderSettings
-from addon.core.volume import Volume
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.volume import Volume
 
 PROG = "make compare"
 
@@ -54,7 +54,7 @@ def have_vtk() -> bool:
 
 
 def _openvdb_here() -> bool:
-    from addon.core.vdb_io import openvdb_module
+    from addon.core.volumes.vdb_io import openvdb_module
 
     try:
         openvdb_module()
@@ -84,7 +84,7 @@ def read_in_child(spec: str, args, python: str) -> Volume:
 
 def load(args) -> list[tuple[str, Volume]]:
     """Every volume, read before anything is measured or written (bad input stops here)."""
-    from addon.core.readers import detect_format
+    from addon.core.volumes.readers import detect_format
 
     volumes = []
     vdb_elsewhere = None
@@ -118,7 +118,7 @@ def main(argv: list[str]) -> int:
         if out.exists() and not out.is_dir():
             raise VolrayError(f"--out {out} is a file, not a folder")
         volumes = load(args)
-        from addon.core.opencl.pool import parallel_renderer
+        from addon.core.render.pool import parallel_renderer
 
         parallel_renderer(args.device)  # a device that is not there is refused before anything is written
         cli.writable_folder(out, "--out folder")

@@ -12,11 +12,11 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-from addon.core.camera import Camera
-from addon.core.opencl.pool import parallel_renderer
-from addon.core.opencl.renderer import Renderer
-from addon.core.settings import RenderSettings
-from addon.core.transfer import preset_for
+from addon.core.look.first_look import preset_for
+from addon.core.render.camera import Camera
+from addon.core.render.pool import parallel_renderer
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import RenderSettings
 
 from .config import Plan
 from .volumes import table_volumes

@@ -57,9 +57,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from addon.core.camera import Camera
-from addon.core.settings import CHOICES, RenderSettings
-from addon.core.transfer import preset_for
+from addon.core.look.first_look import preset_for
+from addon.core.render.camera import Camera
+from addon.core.render.settings import CHOICES, RenderSettings
 
 from .config import Plan
 from .machine import header
@@ -271,7 +271,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
     from addon.core.errors import VolrayError
     from addon.core.opencl import intel_cpu
     from addon.core.opencl.devices import describe
-    from addon.core.opencl.renderer import Renderer
+    from addon.core.render.renderer import Renderer
 
     found = cpu_devices()
     notes = [f"Intel CPU runtime: {intel_cpu.STATUS.how}"]
@@ -384,7 +384,7 @@ def _storage_rows(found, lanes_for: dict, rows_for: dict, fused_for: dict, vols,
     """FAST and AUTO with compact and with float32 storage, per driver at its lanes and packet shape (compact with
     the records ``fused_for`` chose: platform -> the gradient types it fuses), alternating render by render."""
     from addon.core.errors import VolrayError
-    from addon.core.opencl.renderer import Renderer
+    from addon.core.render.renderer import Renderer
 
     rows = []
     for name, dev in found:
@@ -430,7 +430,7 @@ def _records_rows(found, lanes_for: dict, rows_for: dict, vols, settings: Render
     filed under its separate records' type (``uint`` for 8-bit values, ``short4`` for 16-bit ones): the
     choice is made per type, since fusing widens the 8-bit volumes' records and not the others'."""
     from addon.core.errors import VolrayError
-    from addon.core.opencl.renderer import Renderer
+    from addon.core.render.renderer import Renderer
 
     rows = []
     for name, dev in found:
@@ -472,7 +472,7 @@ def _packet_shape_rows(found, lanes_for: dict, vols, settings: RenderSettings, r
     """Every variant at each packet shape of :data:`PACKET_ROWS`, per driver at its lanes, the shapes
     alternating (rotated) render by render."""
     from addon.core.errors import VolrayError
-    from addon.core.opencl.renderer import Renderer
+    from addon.core.render.renderer import Renderer
 
     rows = []
     for name, dev in found:

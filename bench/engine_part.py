@@ -67,12 +67,12 @@ def viewport_frames(volume_path: str, width: int, height: int, repeats: int) -> 
     viewport = _module("blender.viewport")
     core = importlib.import_module(f"{EXTENSION}.addon.core")
     devices = importlib.import_module(f"{EXTENSION}.addon.core.opencl.devices")
-    renderer_mod = importlib.import_module(f"{EXTENSION}.addon.core.opencl.renderer")
-    cache_mod = importlib.import_module(f"{EXTENSION}.addon.core.voxel_cache")
-    settings_mod = importlib.import_module(f"{EXTENSION}.addon.core.settings")
-    camera_mod = importlib.import_module(f"{EXTENSION}.addon.core.camera")
-    readers = importlib.import_module(f"{EXTENSION}.addon.core.readers")
-    vdb_io = importlib.import_module(f"{EXTENSION}.addon.core.vdb_io")
+    renderer_mod = importlib.import_module(f"{EXTENSION}.addon.core.render.renderer")
+    cache_mod = importlib.import_module(f"{EXTENSION}.addon.core.volumes.voxel_cache")
+    settings_mod = importlib.import_module(f"{EXTENSION}.addon.core.render.settings")
+    camera_mod = importlib.import_module(f"{EXTENSION}.addon.core.render.camera")
+    readers = importlib.import_module(f"{EXTENSION}.addon.core.volumes.readers")
+    vdb_io = importlib.import_module(f"{EXTENSION}.addon.core.volumes.vdb_io")
     # The viewport reads the object's file: write the CT as the VDB an import makes.
     work = scratch("volray-bench-viewport-")
     vdb = work / "engine.vdb"
@@ -125,6 +125,6 @@ def run(plan, out: Path, device, log) -> dict:
         f"{still['later_s']:.2f} s")
     view = viewport_frames(str(path), plan.viewport_size[0], plan.viewport_size[1], plan.engine_repeats)
     log(f"  engine: viewport coarse {view['coarse_s'] * 1e3:.0f} ms, refined {view['refined_s'] * 1e3:.0f} ms")
-    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.render.pool import parallel_renderer
 
     return {"device": parallel_renderer(device)[1], "f12": still, "viewport": view}

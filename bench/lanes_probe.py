@@ -17,13 +17,13 @@ import numpy as np
 
 
 def main(argv: list[str]) -> int:
-    from addon.core import phantoms
-    from addon.core.camera import Camera
     from addon.core.errors import VolrayError
+    from addon.core.look.first_look import preset_for
     from addon.core.opencl import intel_cpu
-    from addon.core.opencl.renderer import Renderer
-    from addon.core.settings import CHOICES, RenderSettings
-    from addon.core.transfer import preset_for
+    from addon.core.render.camera import Camera
+    from addon.core.render.renderer import Renderer
+    from addon.core.render.settings import CHOICES, RenderSettings
+    from addon.core.volumes import phantoms
 
     from .drivers import cpu_devices
 

@@ -24,12 +24,12 @@ from __future__ import annotations
 import statistics
 import time
 
-from addon.core.bricks import brick_ranges, visible_bricks
-from addon.core.camera import Camera
-from addon.core.opencl.renderer import Renderer
-from addon.core.settings import RenderSettings
-from addon.core.transfer import preset_for
-from addon.core.volume import Volume
+from addon.core.look.first_look import preset_for
+from addon.core.render.camera import Camera
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.bricks import brick_ranges, visible_bricks
+from addon.core.volumes.volume import Volume
 
 from .scaling import onset_ramp
 

@@ -32,14 +32,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from addon.core.camera import Camera, box_footprint
 from addon.core.errors import KernelBuildError
-from addon.core.metrics import image_error
+from addon.core.look.transfer import LUT_SIZE, TransferFunction
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.programs import PROGRAMS, launch
-from addon.core.opencl.renderer import Renderer, choose_storage, kernel_defines, make_params, packet_global_size
-from addon.core.settings import RenderSettings
-from addon.core.transfer import LUT_SIZE, TransferFunction
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera, box_footprint
+from addon.core.render.renderer import Renderer, choose_storage, kernel_defines, make_params, packet_global_size
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.volume import Volume
 
 #: The ladder's rungs: what each adds to every sample of the one before.
 STAGES = ("trilinear read", "classification", "gradient read", "lighting and compositing")

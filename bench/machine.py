@@ -42,7 +42,7 @@ def machine() -> dict:
 
 
 def source_state() -> dict:
-    """The commit measured and whether the kernels or the OpenCL host code differed from it."""
+    """The commit measured and whether the kernels or the core (the host code of every kernel) differed from it."""
     import subprocess
     from pathlib import Path
 
@@ -50,7 +50,7 @@ def source_state() -> dict:
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False,
                                 timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "kernels", "addon/core/opencl"], cwd=root, check=False,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "kernels", "addon/core"], cwd=root, check=False,
                                capture_output=True, text=True, timeout=10).stdout.split("\n")
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "modified_sources": None}

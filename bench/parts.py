@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from addon.core.camera import Camera
-from addon.core.settings import CHOICES, RenderSettings
-from addon.core.transfer import preset_for
+from addon.core.look.first_look import preset_for
+from addon.core.render.camera import Camera
+from addon.core.render.settings import CHOICES, RenderSettings
 
 from .config import Plan
 from .volumes import REAL, load_real, make_sample, table_volumes
@@ -28,7 +28,7 @@ def _volumes(names, plan: Plan) -> list:
 
 
 def _devices(device) -> dict:
-    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.render.pool import parallel_renderer, sequential_renderer
 
     return {"parallel": parallel_renderer(device)[1], "sequential": sequential_renderer(device)[1]}
 
@@ -55,7 +55,7 @@ def single_worker(plan: Plan, out: Path, device) -> dict:
     """Run inside ``POCL_MAX_PTHREAD_COUNT=1`` (``samples/bench.py`` starts it): one thread, truly."""
     import os
 
-    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.render.pool import parallel_renderer, sequential_renderer
 
     from .limit import sample_only
     from .tables import single_thread_rows
@@ -80,8 +80,8 @@ def single(plan: Plan, out: Path, device) -> dict:  # pragma: no cover - run as 
 
 
 def sweep(plan: Plan, out: Path, device) -> dict:
-    from addon.core.opencl.pool import parallel_renderer
-    from addon.core.phantoms import marschner_lobb
+    from addon.core.render.pool import parallel_renderer
+    from addon.core.volumes.phantoms import marschner_lobb
 
     from .sweep import sweep_volume
 
@@ -104,7 +104,7 @@ def sweep(plan: Plan, out: Path, device) -> dict:
 
 
 def scaling(plan: Plan, out: Path, device) -> dict:
-    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.render.pool import parallel_renderer
 
     from . import scaling as sc
 
@@ -121,7 +121,7 @@ def scaling(plan: Plan, out: Path, device) -> dict:
 
 
 def limit(plan: Plan, out: Path, device) -> dict:
-    from addon.core.opencl.pool import parallel_renderer, sequential_renderer
+    from addon.core.render.pool import parallel_renderer, sequential_renderer
 
     from .limit import fractions, sample_only, stage_ladder
 
@@ -159,7 +159,7 @@ def _evic_rate(renderer, volume, repeats: int) -> dict:
     import statistics
     import time
 
-    from addon.core.opencl.evic_cl import evic_opencl
+    from addon.core.measure.evic_cl import evic_opencl
 
     evic_opencl(volume, device=renderer.device, context=renderer.context)  # builds the kernels
     times = []
@@ -175,7 +175,7 @@ def _evic_rate(renderer, volume, repeats: int) -> dict:
 
 
 def leaveout(plan: Plan, out: Path, device) -> dict:
-    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.render.pool import parallel_renderer
 
     from . import leaveout as lo
 
@@ -205,7 +205,7 @@ def drivers(plan: Plan, out: Path, device) -> dict:
 
 
 def import_(plan: Plan, out: Path, device) -> dict:
-    from addon.core.phantoms import engine_like
+    from addon.core.volumes.phantoms import engine_like
 
     from .peers_cycles import import_timing
 

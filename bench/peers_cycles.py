@@ -27,9 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from addon.core.camera import Camera
-from addon.core.transfer import TransferFunction
-from addon.core.volume import Volume
+from addon.core.look.transfer import TransferFunction
+from addon.core.render.camera import Camera
+from addon.core.volumes.volume import Volume
 
 from .volumes import ROOT
 

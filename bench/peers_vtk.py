@@ -29,10 +29,10 @@ import time
 
 import numpy as np
 
-from addon.core.camera import Camera
-from addon.core.settings import RenderSettings
-from addon.core.transfer import TransferFunction
-from addon.core.volume import Volume
+from addon.core.look.transfer import TransferFunction
+from addon.core.render.camera import Camera
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.volume import Volume
 
 
 def _image_data(vtk, volume: Volume):

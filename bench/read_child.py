@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from addon.core.errors import VolrayError
-from addon.core.readers import read_volume
+from addon.core.volumes.readers import read_volume
 
 
 def main(argv: list[str]) -> int:

@@ -6,7 +6,7 @@ targets are reported, never asserted (``docs/benchmarks.md``).
 
 from __future__ import annotations
 
-from addon.core.settings import VARIANTS
+from addon.core.render.settings import VARIANTS
 
 from .leaveout import SWITCHES
 from .limit import cap

@@ -42,7 +42,7 @@ def sparse_md(d: dict) -> str:
               f"({sp['stored_bricks'] / sp['box_bricks']:.1%}), {sp['sparse_bytes'] / 2**20:.0f} MiB with the index; "
               f"on the device {sp['storage']['bytes'] / 2**20:.0f} MiB of {sp['storage']['type']} and "
               f"{sp['storage']['index_bytes'] / 2**20:.1f} MiB of index."), "",
-              "Reading the bricks without densifying (`addon/core/vdb_io.py`, OpenVDB's Python API):", "",
+              "Reading the bricks without densifying (`addon/core/volumes/vdb_io.py`, OpenVDB's Python API):", "",
               _table(["attempt", "OpenVDB calls", "seconds"], [
                   [read.get("method"), f"{read.get('copies')} copies, {read.get('mixed_cells')} mixed cells walked",
                    _f(runs["sparse"]["read_s"], 2)],
@@ -67,7 +67,7 @@ def sparse_md(d: dict) -> str:
     parts += [(f"What the index costs where there is little to skip ({c['volume']}, {' x '.join(map(str, c['shape']))}, "
               f"{c['occupancy']:.0%} of its bricks stored): FAST {c['sparse_kernel_s']:.4f} s sparse against "
               f"{c['dense_kernel_s']:.4f} s dense, x{c['ratio']:.2f} (median of {c['rounds']} alternating rounds), "
-              "which is why AUTO keeps small boxes dense (`addon/core/auto.py`, `choose_layout`).")]
+              "which is why AUTO keeps small boxes dense (`addon/core/render/auto.py`, `choose_layout`).")]
     return "\n".join(parts)
 
 

@@ -5,7 +5,7 @@ Pure Python (no numpy, no pyopencl), so the report step runs in ``.venv-bench``.
 
 from __future__ import annotations
 
-from addon.core import tables as core_tables
+from addon.core.measure import tables as core_tables
 
 from .limit import cap
 from .machine import header

@@ -16,11 +16,12 @@ from __future__ import annotations
 import statistics
 import time
 
-from addon.core.camera import Camera
-from addon.core.phantoms import engine_like
-from addon.core.settings import RenderSettings
-from addon.core.transfer import TransferFunction, preset_for
-from addon.core.volume import Volume
+from addon.core.look.first_look import preset_for
+from addon.core.look.transfer import TransferFunction
+from addon.core.render.camera import Camera
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.phantoms import engine_like
+from addon.core.volumes.volume import Volume
 
 
 def _point(renderer, volume, tf, camera, settings, variant, repeats) -> dict:

@@ -52,7 +52,7 @@ def puff_pieces(edge: int, target_voxels: float, seed: int, sigma: float = 15.5)
 
 def generate(path: Path, edge: int, target_voxels: float, seed: int = 11) -> dict:
     """Write the puff grid to ``path``; what was written and how long it took."""
-    from addon.core.vdb_io import write_fog_pieces
+    from addon.core.volumes.vdb_io import write_fog_pieces
 
     t0 = time.perf_counter()
     info = write_fog_pieces(path, puff_pieces(edge, target_voxels, seed))
@@ -75,12 +75,12 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
     """Run in a child process: read, first render, later renders and peak memory of one layout."""
     import resource
 
-    from addon.core.camera import Camera
+    from addon.core.look.first_look import preset_for
     from addon.core.opencl.devices import choose_device, import_pyopencl
-    from addon.core.opencl.renderer import Renderer
-    from addon.core.settings import RenderSettings
-    from addon.core.transfer import preset_for
-    from addon.core.vdb_io import openvdb_module, read_vdb
+    from addon.core.render.camera import Camera
+    from addon.core.render.renderer import Renderer
+    from addon.core.render.settings import RenderSettings
+    from addon.core.volumes.vdb_io import openvdb_module, read_vdb
 
     # pyopencl first: once bpy is imported, a Blender user folder where Volray is installed puts its
     # bundled pyopencl (without PoCL beside it) ahead of this environment's on sys.path.
@@ -93,7 +93,7 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
     out = {"layout": layout, "method": method, "read_s": t_read - t0, "baseline_rss_bytes": baseline,
            "box_voxels": int(volume.voxel_count), "read_info": volume.info.get("read")}
     if layout == "read-only":
-        from addon.core.vdb_io import value_iteration_rate
+        from addon.core.volumes.vdb_io import value_iteration_rate
 
         out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
         out["value_iterator"] = value_iteration_rate(path)
@@ -117,7 +117,7 @@ def measure(path: str, layout: str, method: str, size: int, repeats: int, device
                later_wall_s=statistics.median(walls), auto_kernel_s=auto.kernel_s, auto=auto.auto,
                auto_layout=auto.layout)
     if layout == "sparse":
-        from addon.core.opencl.evic_cl import evic_on_device
+        from addon.core.measure.evic_cl import evic_on_device
 
         t = time.perf_counter()
         ev = evic_on_device(volume, device)
@@ -152,11 +152,11 @@ def _child(path: Path, layout: str, method: str, size: int, repeats: int, device
 
 def layout_cost(volume, size: int, rounds: int, device: str | None) -> dict:
     """FAST dense against FAST sparse on one volume, alternating, median kernel seconds and their ratio."""
-    from addon.core.camera import Camera
-    from addon.core.opencl.pool import parallel_renderer
-    from addon.core.settings import RenderSettings
-    from addon.core.sparse import from_dense
-    from addon.core.transfer import preset_for
+    from addon.core.look.first_look import preset_for
+    from addon.core.render.camera import Camera
+    from addon.core.render.pool import parallel_renderer
+    from addon.core.render.settings import RenderSettings
+    from addon.core.volumes.sparse import from_dense
 
     renderer = parallel_renderer(device)[0]
     bricks = from_dense(volume)
@@ -173,7 +173,7 @@ def layout_cost(volume, size: int, rounds: int, device: str | None) -> dict:
 
 def run(plan, out: Path, device: str | None, log) -> dict:
     """The whole part; files are generated in a temporary folder and removed."""
-    from addon.core.opencl.pool import parallel_renderer
+    from addon.core.render.pool import parallel_renderer
 
     from .volumes import load_real, make_sample
 
@@ -191,7 +191,7 @@ def run(plan, out: Path, device: str | None, log) -> dict:
         a, b = np.load(grid.with_suffix(".sparse.npy")), np.load(grid.with_suffix(".dense.npy"))
         image_diff = float(np.abs(a - b).max())
         far = Path(tmp) / "far.vdb"
-        from addon.core.vdb_io import write_fog_pieces
+        from addon.core.volumes.vdb_io import write_fog_pieces
 
         far_made = write_fog_pieces(far, corner_pieces(plan.sparse_far_edge))
         far_made["edge"] = plan.sparse_far_edge

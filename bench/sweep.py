@@ -25,14 +25,15 @@ from unittest import mock
 
 import numpy as np
 
-from addon.core import reference as reference_module
-from addon.core.camera import Camera
-from addon.core.metrics import image_error
-from addon.core.phantoms import marschner_lobb_exact
-from addon.core.reference import render_reference
-from addon.core.settings import VARIANTS, RenderSettings
-from addon.core.transfer import TransferFunction, preset_for
-from addon.core.volume import Volume
+from addon.core.look.first_look import preset_for
+from addon.core.look.transfer import TransferFunction
+from addon.core.measure.metrics import image_error
+from addon.core.render import reference as reference_module
+from addon.core.render.camera import Camera
+from addon.core.render.reference import render_reference
+from addon.core.render.settings import VARIANTS, RenderSettings
+from addon.core.volumes.phantoms import marschner_lobb_exact
+from addon.core.volumes.volume import Volume
 
 STEPS = (2.0, 1.0, 0.5, 0.25, 0.125)
 THRESHOLDS = (0.9, 0.95, 0.98, 0.99, 0.995, 0.999)

@@ -1,9 +1,9 @@
-"""Part "table1": the thesis's Table 1 and Table 2 through the one :func:`addon.core.benchmark.benchmark`.
+"""Part "table1": the thesis's Table 1 and Table 2 through the one :func:`addon.core.measure.benchmark.benchmark`.
 
 Each volume is measured by its own ``benchmark()`` call (so the real CTs can
 take more repeats than the samples) and the results are merged into one
 object of the documented format (``docs/results-format.md``), which
-``addon.core.tables`` turns into the thesis's layout.  This module adds what
+``addon.core.measure.tables`` turns into the thesis's layout.  This module adds what
 the suite reports beside it: AUTO against the best variant, the shape of the
 results against the thesis, and an optional single-threaded baseline.
 """
@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import statistics
 
-from addon.core.benchmark import BenchmarkConfig, benchmark, to_json
-from addon.core.settings import CHOICES, VARIANTS, RenderSettings
+from addon.core.measure.benchmark import BenchmarkConfig, benchmark, to_json
+from addon.core.render.settings import CHOICES, VARIANTS, RenderSettings
 
 from .volumes import BenchVolume
 
@@ -85,9 +85,9 @@ def auto_paired(volume, settings: RenderSettings, best: str, device: str | None 
     shared machine lands between them; alternating the two, pair by pair, puts
     the same drift on both.  The ratio is the median of the per-pair ratios.
     """
-    from addon.core.camera import Camera
-    from addon.core.opencl.pool import parallel_renderer
-    from addon.core.transfer import preset_for
+    from addon.core.look.first_look import preset_for
+    from addon.core.render.camera import Camera
+    from addon.core.render.pool import parallel_renderer
 
     renderer, _ = parallel_renderer(device)
     tf, camera = preset_for(volume), Camera.orbit_volume(volume)
@@ -163,9 +163,9 @@ def single_thread_rows(volumes: list[BenchVolume], settings: RenderSettings, rep
     one-compute-unit sub-device really is one thread, which the issue's baseline
     (the same sub-device in a normal process) is not on PoCL.
     """
-    from addon.core.camera import Camera
-    from addon.core.opencl.pool import sequential_renderer
-    from addon.core.transfer import preset_for
+    from addon.core.look.first_look import preset_for
+    from addon.core.render.camera import Camera
+    from addon.core.render.pool import sequential_renderer
 
     renderer, _info = sequential_renderer(device)
     rows = []

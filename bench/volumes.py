@@ -2,7 +2,7 @@
 
 The real CTs are read from ``../shared/data`` beside the checkout (override with
 ``VOLRAY_DATA``); a fresh clone without that folder skips them and says so.
-The samples are generated (``addon/core/phantoms.py``), so they exist everywhere.
+The samples are generated (``addon/core/volumes/phantoms.py``), so they exist everywhere.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from addon.core import phantoms
-from addon.core.volume import Volume
+from addon.core.volumes import phantoms
+from addon.core.volumes.volume import Volume
 
 #: The project root (``bench`` is one level down).
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +49,7 @@ class BenchVolume:
 
 def load_real(name: str) -> BenchVolume | None:
     """A real CT by name, or ``None`` when the data folder lacks it."""
-    from addon.core.readers import read_volume
+    from addon.core.volumes.readers import read_volume
 
     path = data_dir() / REAL[name]
     if not path.exists():
@@ -61,7 +61,7 @@ def load_real(name: str) -> BenchVolume | None:
 def make_sample(name: str, n: int) -> BenchVolume:
     """A generated sample at edge ``n``."""
     volume = SAMPLES[name](n)
-    return BenchVolume(volume, "sample", f"addon.core.phantoms.{SAMPLES[name].__name__}({n})")
+    return BenchVolume(volume, "sample", f"addon.core.volumes.phantoms.{SAMPLES[name].__name__}({n})")
 
 
 def table_volumes(names: list[str], sample_n: int) -> tuple[list[BenchVolume], list[str]]:

@@ -1,5 +1,5 @@
 /* The gradient volume of the dense layout: each voxel's central differences, built once per
- * volume on the device (addon/core/opencl/gradients.py) and read by dense.h's gradient_packet.
+ * volume on the device (addon/core/render/gradients.py) and read by dense.h's gradient_packet.
  *
  * Neighbours are clamped to the box, as the six-read gradient's clamped reads see them, so the
  * trilinear interpolation of these differences is that gradient (docs/model.md, "Shading").

@@ -273,7 +273,7 @@ typedef struct { vf r, g, b, tau; } Colour;
 
 /* Every lane's (r, g, b, tau) from the table (see classify).  With LUT_SPAN, a packet none of whose
  * lanes lies inside the table's visible span (P->span: table positions [x, y), outside which both
- * entries a sample reads have tau = 0, addon/core/transfer.py's visible_span) is transparent without
+ * entries a sample reads have tau = 0, addon/core/look/transfer.py's visible_span) is transparent without
  * the table: two comparisons instead of a lookup per lane, on the samples of air and hidden tissue
  * that are most of a CT's.  The image is unchanged (a sample with tau = 0 weighs nothing, whatever
  * its colour).  Measured against every sample looked up (AMD EPYC, 5 volumes, 8 variants, alternated):

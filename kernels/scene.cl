@@ -1,4 +1,4 @@
-/* SCENE: several volumes marched jointly (addon/core/scene.py has the model).
+/* SCENE: several volumes marched jointly (addon/core/render/scene.py has the model).
  *
  * Every volume takes its own samples along the ray, at its own step, and the samples of all of
  * them are composited front to back in the order of their world distance along the ray (ties:

@@ -78,7 +78,7 @@ def write_samples(folder: Path, n: int) -> list[Path]:
     import nibabel
     import numpy as np
 
-    from addon.core.phantoms import abdomen_like, engine_like, metal_plate
+    from addon.core.volumes.phantoms import abdomen_like, engine_like, metal_plate
 
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -99,8 +99,8 @@ def main(argv: list[str]) -> int:
     bpy = start_blender()
     # Converted VDBs beside demo.blend (which references them), not in the throw-away user folder.
     bpy.context.preferences.addons[EXTENSION].preferences.cache_dir = str(out / "cache")
-    from addon.core.images import write_png
-    from addon.core.tables import results_markdown
+    from addon.core.measure.images import write_png
+    from addon.core.measure.tables import results_markdown
 
     scene = bpy.context.scene
     props = scene.volray

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.auto import bricks_in_view
-from addon.core.camera import Camera
+from addon.core.look.transfer import TransferFunction
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.settings import RenderSettings, parse_variants
-from addon.core.transfer import TransferFunction
-from addon.core.volume import Volume
+from addon.core.render.auto import bricks_in_view
+from addon.core.render.camera import Camera
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import RenderSettings, parse_variants
+from addon.core.volumes.volume import Volume
 from tests.volumes import TF, shell
 
 S = RenderSettings(width=24, height=24)

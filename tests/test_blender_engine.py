@@ -83,8 +83,8 @@ def own_render(modules, obj, scene, width, height, variant="FAST"):
     bridge = modules("blender.camera_bridge")
     voxels = modules("blender.volume_objects").voxels_of(obj)
     tf = modules("blender.transfer_ramp").resolve_transfer("auto", voxels)
-    settings = modules("blender.engine").engine_settings(scene.volray, width, height)
-    renderer = modules("core.opencl.pool").parallel_renderer(None)[0]
+    settings = modules("blender.frame").engine_settings(scene.volray, width, height)
+    renderer = modules("core.render.pool").parallel_renderer(None)[0]
     camera = bridge.from_blender_camera(scene.camera, obj, width, height)
     return renderer.render(voxels, tf, camera, settings, variant).image
 
@@ -160,10 +160,10 @@ def test_two_volumes_overlapping_and_behind_meet_the_scene_reference(clean_scene
     frame = modules("blender.frame").scene_volumes(depsgraph)
     assert sorted(frame.names) == ["behind", "inner", "near"]
     assert next(i for i in frame.items if i.name == "inner").tf.name == "grayscale"
-    settings = modules("blender.engine").engine_settings(clean_scene.volray, W, H)
+    settings = modules("blender.frame").engine_settings(clean_scene.volray, W, H)
     camera = modules("blender.camera_bridge").scene_camera(clean_scene.camera, W, H)
-    ref = modules("core.scene").render_reference_scene(frame.items, camera, settings)
-    err = modules("core.metrics").image_error(image, ref)
+    ref = modules("core.render.scene").render_reference_scene(frame.items, camera, settings)
+    err = modules("core.measure.metrics").image_error(image, ref)
     assert err["psnr_db"] > 100 and err["max_abs_error"] < 2e-4, err
     behind.hide_render = True
     two = f12(bpy, clean_scene, tmp_path, "two")
@@ -201,7 +201,7 @@ def test_a_moving_camera_animation_gives_three_different_correct_frames(clean_sc
 def test_a_vdb_sequence_imported_by_blender_renders_each_frames_file(clean_scene, modules, tmp_path):
     import bpy
 
-    vdb = modules("core.vdb_io")
+    vdb = modules("core.volumes.vdb_io")
     folder = tmp_path / "seq"
     folder.mkdir()
     n = 20
@@ -209,7 +209,7 @@ def test_a_vdb_sequence_imported_by_blender_renders_each_frames_file(clean_scene
         z, y, x = np.mgrid[:n, :n, :n].astype(np.float32)
         ball = np.clip(radius - np.sqrt((x - 10) ** 2 + (y - 10) ** 2 + (z - 10) ** 2), 0, 1)
         ball[0, 0, 0] = ball[-1, -1, -1] = 1e-3  # the same active box in every file
-        vdb.write_vdb(modules("core.volume").Volume(ball.astype(np.float32)), folder / f"ball_{frame:04d}.vdb")
+        vdb.write_vdb(modules("core.volumes.volume").Volume(ball.astype(np.float32)), folder / f"ball_{frame:04d}.vdb")
     files = [{"name": f"ball_{f:04d}.vdb"} for f in (1, 2, 3)]
     assert bpy.ops.object.volume_import(filepath=str(folder / "ball_0001.vdb"), directory=str(folder),
                                         files=files) == {"FINISHED"}

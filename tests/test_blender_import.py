@@ -131,7 +131,7 @@ def test_same_named_grids_are_chosen_by_index(cache, modules):
     import bpy
 
     path = data_file("vdb/multigrid_same_names.vdb")
-    grids = modules("core.readers").list_grids(str(path))
+    grids = modules("core.volumes.readers").list_grids(str(path))
     assert [g["name"] for g in grids] == ["density"] * 3 and [g["index"] for g in grids] == [0, 1, 2]
     objects = modules("blender.volume_objects")
     shapes = {}
@@ -308,7 +308,7 @@ def test_a_large_sparse_vdb_is_previewed_rendered_benchmarked_and_measured_as_br
 
     import bpy
 
-    vdb = modules("core.vdb_io").openvdb_module()
+    vdb = modules("core.volumes.vdb_io").openvdb_module()
     grid = vdb.FloatGrid()
     n = 40
     z, y, x = np.mgrid[:n, :n, :n].astype(np.float32) - (n - 1) / 2

@@ -289,7 +289,7 @@ def test_kernel_build_failure_reports_the_build_log(clean_scene, npy_volume, mon
 
     import_volume(bpy, npy_volume)
     errors = importlib.import_module("bl_ext.dev.volray.addon.core.errors")
-    pool = importlib.import_module("bl_ext.dev.volray.addon.core.opencl.pool")
+    pool = importlib.import_module("bl_ext.dev.volray.addon.core.render.pool")
 
     def broken(spec=None):
         raise errors.KernelBuildError("building fast.cl with -DLANES=8 failed:\nfast.cl:3:5: error: use of undeclared "

@@ -11,10 +11,13 @@ in a panel therefore fails here instead of printing a warning in the UI.
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = pytest.mark.blender
 
@@ -151,6 +154,7 @@ PANELS = {
     "VOLRAY_PT_viewport": ("VIEW_3D", None),
     "VOLRAY_PT_transfer": ("VIEW_3D", "VOLRAY_PT_viewport"),
     "VOLRAY_PT_render_settings": ("VIEW_3D", "VOLRAY_PT_viewport"),
+    "VOLRAY_PT_evic_options": ("VIEW_3D", "VOLRAY_PT_viewport"),
     "VOLRAY_PT_results": ("IMAGE_EDITOR", None),
 }
 
@@ -303,7 +307,7 @@ def test_ramp_from_a_preset_renders_like_the_preset(clean_scene, npy_volume, ram
 def test_ramp_data_window_maps_onto_data_values(clean_scene, ramp_module, blender):
     import bpy
 
-    transfer = importlib.import_module(f"{blender}.addon.core.transfer")
+    transfer = importlib.import_module(f"{blender}.addon.core.look.transfer")
     assert bpy.ops.volray.ramp_from_preset(preset="ct-bone") == {"FINISHED"}
     props = clean_scene.volray
     assert props.ramp_space == "DATA"
@@ -453,8 +457,8 @@ def test_without_opencl_the_dropdown_offers_automatic_and_says_what_to_install(c
     import bpy
 
     menus = importlib.import_module(f"{blender}.addon.blender.device_menu")
-    devices = importlib.import_module(f"{blender}.addon.core.opencl.devices")
-    monkeypatch.setattr(devices, "list_devices", list)
+    opencl = importlib.import_module(f"{blender}.addon.core.opencl")  # the room the Blender layer imports from
+    monkeypatch.setattr(opencl, "list_devices", list)
     menus.detected(refresh=True)
     try:
         layout = LayoutRecorder()
@@ -491,3 +495,77 @@ def test_evic_alone_gives_the_volume_its_box_in_the_table(clean_scene, npy_volum
     assert bpy.ops.volray.evic() == {"FINISHED"}
     texts = labels(draw("VOLRAY_PT_results"))
     assert obj.name in texts and any(t.startswith("EVIC ") and "20x20x20 dense" in t for t in texts), texts
+
+
+# ---------------------------------------------------------------------- the panel against the command line
+#: Each option of ``volray render`` and the setting the sidebar draws for it.
+CLI_TO_PANEL = {
+    "variants": "use_delay", "size": "width", "step": "step", "ert": "ert_threshold", "brick": "brick",
+    "tvs_test": "tvs_test", "layout": "layout_choice", "transfer": "transfer", "camera": "camera_source",
+    "projection": "projection", "fov": "fov", "sequential": "sequential", "reference": "reference",
+    "repeats": "repeats", "device": "device",
+}
+#: Options the sidebar does not draw, each of which docs/blender.md must explain.
+CLI_ONLY = ("volumes", "grid", "raw_shape", "raw_dtype", "raw_endian", "raw_offset", "out", "json", "help")
+
+
+def _panel_props(clean_scene) -> set[str]:
+    props = clean_scene.volray
+    drawn = set()
+    for source in ("ORBIT", "SCENE", "VIEW"):
+        for projection in ("PERSPECTIVE", "ORTHOGRAPHIC"):
+            props.camera_source, props.projection = source, projection
+            for panel in ("VOLRAY_PT_render_settings", "VOLRAY_PT_transfer", "VOLRAY_PT_evic_options"):
+                drawn |= {e[1] for e in draw(panel) if e[0] == "prop"}
+    return drawn
+
+
+def test_the_panel_offers_what_the_command_line_does(clean_scene, blender):
+    """Every option of ``volray render`` and ``volray evic`` has a setting in the sidebar, or a line in
+    docs/blender.md saying why it is command-line only (the import's options are the import dialog's)."""
+    cli = importlib.import_module(f"{blender}.addon.core.cli")
+    commands = cli.build_parser()._subparsers._group_actions[0].choices
+    options = {a.dest for name in ("render", "evic") for a in commands[name]._actions}
+    evic = {"intensities": "evic_intensities", "absolute": "evic_absolute", "wrap_rows": "evic_wrap_rows"}
+    mapped = {**CLI_TO_PANEL, **evic}
+    assert options - set(mapped) - set(CLI_ONLY) == set(), "a new command-line option needs a setting or a reason"
+    drawn = _panel_props(clean_scene)
+    missing = {o: p for o, p in mapped.items() if p not in drawn and p != "device"}
+    assert missing == {}
+    docs = (ROOT / "docs" / "blender.md").read_text(encoding="utf-8")
+    for option in CLI_ONLY:
+        if option not in ("volumes", "help"):
+            assert f"`--{option.replace('_', '-')}`" in docs, f"docs/blender.md should say why --{option} is CLI-only"
+
+
+def test_every_variant_has_a_toggle_in_the_grid(clean_scene, blender):
+    settings = importlib.import_module(f"{blender}.addon.core.render.settings")
+    drawn = [e[1] for e in draw("VOLRAY_PT_render_settings") if e[0] == "prop" and e[1].startswith("use_")]
+    assert drawn == [f"use_{v.lower()}" for v in settings.CHOICES] and "use_delay" in drawn
+
+
+def test_the_new_settings_reach_the_core(clean_scene, npy_volume):
+    """TVS test, projection, field of view and distance, and the EVIC options change what the core does."""
+    import bpy
+
+    import_volume(bpy, npy_volume)
+    props = clean_scene.volray
+    props.width = props.height = 16
+    props.use_bvr, props.use_fast, props.use_tvs = False, False, True
+    props.repeats, props.sequential = 1, False
+    props.tvs_test, props.projection, props.fov, props.orbit_distance = "VALUE", "ORTHOGRAPHIC", 45.0, 3.0
+    assert bpy.ops.volray.render() == {"FINISHED"}
+    import json
+
+    results = json.loads(clean_scene.volray_results.json)
+    assert results["settings"]["tvs_test"] == "value"
+    camera = results["volumes"][0]["camera"]
+    assert camera["projection"] == "orthographic" and camera["fov_deg"] == pytest.approx(45.0)
+    props.evic_intensities, props.evic_absolute, props.evic_wrap_rows = "RAW", True, False
+    assert bpy.ops.volray.evic() == {"FINISHED"}
+    from addon.core.measure.evic import evic
+    from addon.core.volumes.volume import Volume
+
+    expected = evic(Volume(np.load(npy_volume)), intensities="raw", absolute=True, wrap_rows=False).value
+    assert props.evic == pytest.approx(expected)
+    assert expected != pytest.approx(evic(Volume(np.load(npy_volume))).value)

@@ -17,7 +17,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from addon.core.images import decode_png_rgba8
+from addon.core.measure.images import decode_png_rgba8
 from bench import compare, compare_cli, peers_vtk
 from bench.report_compare import DIFFERENCES, compare_md
 
@@ -183,8 +183,8 @@ def test_the_command_writes_json_and_markdown(tmp_path: Path, fake_vtk):
 def test_real_vtk_renders_the_same_picture(tmp_path: Path):
     """The two images agree better than with VTK's picture turned upside down, and within a loose bound."""
     pytest.importorskip("pyopencl")
-    from addon.core.phantoms import make_sample
-    from addon.core.settings import RenderSettings
+    from addon.core.render.settings import RenderSettings
+    from addon.core.volumes.phantoms import make_sample
 
     volume = make_sample("engine", 32)
     result = compare.compare_volumes([("engine", volume)], RenderSettings(width=64, height=64, step=0.5), rounds=1,

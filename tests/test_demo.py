@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from addon.core.images import decode_png_rgba8
+from addon.core.measure.images import decode_png_rgba8
 
 ROOT = Path(__file__).resolve().parents[1]
 

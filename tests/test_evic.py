@@ -7,10 +7,10 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from addon.core import evic as evic_module
 from addon.core.errors import SettingsError, VolumeError
-from addon.core.evic import evic
-from addon.core.volume import Volume
+from addon.core.measure import evic as evic_module
+from addon.core.measure.evic import evic
+from addon.core.volumes.volume import Volume
 
 # Shape (z, y, x) = (2, 2, 3).  In storage order the values are
 #   -5 -1 -4 | 1 -3 4 || -2 -2 3 | -5 0 2          (| row boundary, || slice boundary)

@@ -1,7 +1,7 @@
 """The OpenCL EVIC kernel against the numpy reference: identical on integer data, every option.
 
 Integer volumes must give the same counts, pairs and threshold bit for bit; float volumes the same
-counts (only the order of the float64 sum differs, see ``addon/core/opencl/evic_cl.py``).
+counts (only the order of the float64 sum differs, see ``addon/core/measure/evic_cl.py``).
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from addon.core import phantoms
 from addon.core.errors import DeviceError, SettingsError
-from addon.core.evic import evic
-from addon.core.opencl import evic_cl
-from addon.core.opencl.evic_cl import evic_opencl
+from addon.core.measure import evic_cl
+from addon.core.measure.evic import evic
+from addon.core.measure.evic_cl import evic_opencl
 from addon.core.opencl.programs import PROGRAMS
-from addon.core.volume import Volume
+from addon.core.volumes import phantoms
+from addon.core.volumes.volume import Volume
 
 OPTIONS = [{"intensities": i, "absolute": a, "wrap_rows": w}
            for i, a, w in itertools.product(("raw", "shifted", "normalized"), (False, True), (True, False))]
@@ -266,9 +266,10 @@ def test_bad_options_are_refused():
 
 def test_evic_on_device_falls_back_to_numpy_and_says_so(monkeypatch):
     from addon.core.errors import DeviceError
-    from addon.core.evic import evic
-    from addon.core.opencl import evic_cl, pool
-    from addon.core.phantoms import metal_plate
+    from addon.core.measure import evic_cl
+    from addon.core.measure.evic import evic
+    from addon.core.render import pool
+    from addon.core.volumes.phantoms import metal_plate
 
     volume = metal_plate(32)
     assert evic_cl.evic_on_device(volume).options["backend"] == "opencl"

@@ -132,7 +132,7 @@ def test_zip_has_no_harness_code(linux_zip: Path):
     with zipfile.ZipFile(linux_zip) as zf:
         sources = {n: zf.read(n).decode("utf-8", "replace") for n in zf.namelist()
                    if n.endswith(".py") and not n.startswith("wheels/")}
-    assert "addon/core/benchmark.py" in sources, "the panel's Table 1 benchmark stays in the core"
+    assert "addon/core/measure/benchmark.py" in sources, "the panel's Table 1 benchmark stays in the core"
     pattern = re.compile(r"^\s*(import|from)\s+(vtk|vtkmodules|matplotlib)\b", re.MULTILINE)
     assert not [n for n, text in sources.items() if pattern.search(text)]
 

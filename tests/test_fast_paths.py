@@ -18,17 +18,17 @@ import json
 import numpy as np
 import pytest
 
-from addon.core.bricks import macrocell_visible, visible_box
-from addon.core.camera import Camera
 from addon.core.errors import SettingsError
-from addon.core.metrics import image_error
+from addon.core.look.transfer import LUT_SIZE, TransferFunction, visible_span
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.gradients import plan_gradient
-from addon.core.opencl.renderer import Renderer, shininess_define
-from addon.core.reference import render_reference
-from addon.core.settings import RenderSettings, ShadingSettings
-from addon.core.transfer import LUT_SIZE, TransferFunction, visible_span
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera
+from addon.core.render.gradients import plan_gradient
+from addon.core.render.reference import render_reference
+from addon.core.render.renderer import Renderer, shininess_define
+from addon.core.render.settings import RenderSettings, ShadingSettings
+from addon.core.volumes.bricks import macrocell_visible, visible_box
+from addon.core.volumes.volume import Volume
 from tests.volumes import TF, shell
 
 S = RenderSettings(width=40, height=40, step=0.5)
@@ -296,7 +296,7 @@ def test_the_sequential_baseline_delays_nothing(device):
 
 def test_a_gradient_volume_that_fails_to_build_falls_back_to_six_reads(device, monkeypatch):
     from addon.core.errors import KernelBuildError
-    from addon.core.opencl import renderer as renderer_module
+    from addon.core.render import renderer as renderer_module
 
     def refuse(*args, **kwargs):
         raise KernelBuildError("building gradient.cl failed: a compiler that refuses it")
@@ -384,7 +384,7 @@ FUSABLE = {
 def test_fused_records_render_the_separate_records_image(device, case, lanes):
     """Every variant samples the records' values and shades from the same records: the image and the
     counters stay those of separate records, DELAY's held lanes (shaded after others moved) included."""
-    from addon.core.settings import CHOICES
+    from addon.core.render.settings import CHOICES
 
     volume = FUSABLE[case]
     pair = {f: Renderer(device, lanes=lanes, compact_storage=True, fused_records=f, delay_lanes=min(lanes, 6))
@@ -471,7 +471,7 @@ def test_the_records_choice_needs_its_margin_on_every_volume():
 
 # ---------------------------------------------------------------- lanes left waiting
 def test_lane_use_counts_the_trips_of_each_packets_busiest_lane():
-    from addon.core.opencl.renderer import lane_use
+    from addon.core.render.renderer import lane_use
 
     counts = np.zeros((2, 10, 4), np.int32)
     counts[0, :8, 0] = 5                     # one full packet, all lanes equally busy: 8 x 5 trips used
@@ -484,7 +484,7 @@ def test_lane_use_counts_the_trips_of_each_packets_busiest_lane():
 
 
 def test_lane_use_of_packets_over_two_rows():
-    from addon.core.opencl.renderer import lane_use
+    from addon.core.render.renderer import lane_use
 
     counts = np.zeros((3, 5, 4), np.int32)
     counts[0:2, 0:4, 0] = 6                  # one 4x2 packet, all lanes equally busy: 8 x 6 trips used
@@ -752,7 +752,7 @@ def test_renders_report_their_lane_use(device):
 
 
 def test_pocl_gets_a_work_group_shape_of_its_own(device):
-    from addon.core.opencl.renderer import POCL_LOCAL_SIZE, default_local_size
+    from addon.core.render.renderer import POCL_LOCAL_SIZE, default_local_size
 
     renderer = Renderer(device)
     if device.platform.name.strip() == "Portable Computing Language":
@@ -767,12 +767,12 @@ def test_pocl_gets_a_work_group_shape_of_its_own(device):
 _SIXTEEN_LANES = """
 import json
 import numpy as np
-from addon.core import phantoms
-from addon.core.camera import Camera
+from addon.core.volumes import phantoms
+from addon.core.render.camera import Camera
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.settings import RenderSettings
-from addon.core.transfer import preset_for
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import RenderSettings
+from addon.core.look.first_look import preset_for
 from tests.volumes import TF, shell
 
 device = choose_device().device
@@ -950,7 +950,7 @@ def test_the_span_test_keeps_the_image_to_the_bit(span_renderers, case, variant)
 def test_packets_outside_the_span_skip_the_table(device, monkeypatch, lanes):
     # The span the host computes decides: told that nothing is visible, the kernel never reads the
     # table and renders nothing; told that everything may be, it renders the image of the true span.
-    import addon.core.opencl.renderer as renderer_module
+    import addon.core.render.renderer as renderer_module
 
     volume = shell()
     camera = Camera.orbit_volume(volume, 30.0, 20.0)

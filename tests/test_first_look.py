@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.core.camera import Camera
-from addon.core.first_look import fit_onset, histogram, preset_onset
+from addon.core.look.first_look import fit_onset, histogram, preset_for, preset_onset
+from addon.core.look.transfer import preset
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.settings import RenderSettings
-from addon.core.sparse import from_dense
-from addon.core.transfer import preset, preset_for
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.sparse import from_dense
+from addon.core.volumes.volume import Volume
 
 
 def cube_in_noise(background: float, noise: float, seed: int = 0) -> Volume:
@@ -97,7 +97,7 @@ def test_onset_of_a_preset_and_the_decision_is_reported_once_per_volume():
 
 
 def test_a_scan_read_back_from_its_converted_vdb_keeps_its_first_look(tmp_path):
-    from addon.core.vdb_io import has_openvdb, read_vdb, write_vdb
+    from addon.core.volumes.vdb_io import has_openvdb, read_vdb, write_vdb
 
     if not has_openvdb():
         import pytest

@@ -153,7 +153,7 @@ def test_the_default_cpu_is_the_driver_measured_fastest():
 
 def test_the_committed_measurement_is_readable():
     from addon.core.opencl.devices import MEASURED_PATH, measured_cpu_drivers
-    from addon.core.opencl.renderer import LANE_COUNTS
+    from addon.core.render.renderer import LANE_COUNTS
 
     if not MEASURED_PATH.exists():
         pytest.skip("no cpu_drivers.json committed")
@@ -190,11 +190,11 @@ def _cpu_on(cl, platform_name: str):
 @needs_intel
 @pytest.mark.parametrize("phantom", ["engine_like", "abdomen_like", "marschner_lobb"])  # uchar, short, float
 def test_every_variant_renders_the_same_on_intel_and_pocl(phantom):
-    from addon.core import phantoms
-    from addon.core.camera import Camera
-    from addon.core.opencl.renderer import SOURCES, Renderer
-    from addon.core.settings import CHOICES, RenderSettings
-    from addon.core.transfer import preset_for
+    from addon.core.look.first_look import preset_for
+    from addon.core.render.camera import Camera
+    from addon.core.render.renderer import SOURCES, Renderer
+    from addon.core.render.settings import CHOICES, RenderSettings
+    from addon.core.volumes import phantoms
 
     cl = import_pyopencl()
     intel, pocl = _cpu_on(cl, "Intel(R) OpenCL"), _cpu_on(cl, "Portable Computing Language")

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.metrics import error_report, image_error, json_safe
+from addon.core.measure.metrics import error_report, image_error, json_safe
 
 
 def test_identical_images_have_infinite_psnr():

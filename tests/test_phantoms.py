@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from addon.core.errors import VolumeError
-from addon.core.evic import evic
-from addon.core.phantoms import (
+from addon.core.measure.evic import evic
+from addon.core.volumes.phantoms import (
     SAMPLES,
     abdomen_like,
     anisotropic,
@@ -22,7 +22,7 @@ from addon.core.phantoms import (
     slab,
     thin_shell,
 )
-from addon.core.volume import Volume
+from addon.core.volumes.volume import Volume
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLES))

@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.camera import Camera
-from addon.core.metrics import image_error
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.devices import choose_device, sequential_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.reference import render_reference
-from addon.core.settings import VARIANTS, RenderSettings
+from addon.core.render.camera import Camera
+from addon.core.render.reference import render_reference
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import VARIANTS, RenderSettings
 from tests.volumes import STRUCTURED, TF, shell, single_voxel, slab
 
 SIZE = 40
@@ -97,8 +97,8 @@ def test_counters_prove_the_skipping(renderer):
 
 
 def test_opacity_correction_makes_a_constant_medium_step_independent(renderer):
-    from addon.core.transfer import TransferFunction
-    from addon.core.volume import Volume
+    from addon.core.look.transfer import TransferFunction
+    from addon.core.volumes.volume import Volume
 
     volume = Volume(np.full((32, 32, 32), 0.8, np.float32), value_range=(0.0, 1.0), name="fog")
     tf = TransferFunction(points=((0.0, 1, 1, 1, 0.02), (1.0, 1, 1, 1, 0.02)))

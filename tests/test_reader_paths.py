@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from addon.core.errors import ReaderError
-from addon.core.readers import read_volume
+from addon.core.volumes.readers import read_volume
 
 
 @pytest.mark.parametrize("name", ["объём ü.npy", "体积 データ.npy", "ça va (1).npy"])

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from addon.core.errors import ReaderError
-from addon.core.readers import detect_format, list_grids, read_volume
+from addon.core.volumes.readers import detect_format, list_grids, read_volume
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real test files absent: {DATA}")

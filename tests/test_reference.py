@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.camera import Camera
 from addon.core.errors import SettingsError, TransferFunctionError
-from addon.core.phantoms import single_voxel, thin_shell
-from addon.core.reference import clip_rays, render_reference
-from addon.core.settings import RenderSettings
-from addon.core.transfer import TransferFunction, preset
-from addon.core.volume import Volume
+from addon.core.look.transfer import TransferFunction, preset
+from addon.core.render.camera import Camera
+from addon.core.render.reference import clip_rays, render_reference
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.phantoms import single_voxel, thin_shell
+from addon.core.volumes.volume import Volume
 
 
 def top_down(volume: Volume, height: float) -> Camera:

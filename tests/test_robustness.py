@@ -8,16 +8,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core.camera import Camera
 from addon.core.errors import CameraError, DeviceError, KernelBuildError, SettingsError, VolumeError
-from addon.core.metrics import image_error
+from addon.core.look.transfer import TransferFunction, preset
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.devices import choose_device
 from addon.core.opencl.programs import ProgramCache
-from addon.core.opencl.renderer import Renderer
-from addon.core.reference import render_reference
-from addon.core.settings import VARIANTS, RenderSettings
-from addon.core.transfer import TransferFunction, preset
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera
+from addon.core.render.reference import render_reference
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import VARIANTS, RenderSettings
+from addon.core.volumes.volume import Volume
 from tests.volumes import TF, shell
 
 S = RenderSettings(width=16, height=16)

@@ -12,17 +12,17 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.camera import Camera, ViewCamera, box_footprint
 from addon.core.errors import CameraError, SettingsError
-from addon.core.metrics import image_error
+from addon.core.look.transfer import TransferFunction
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.opencl.scene_renderer import MAX_VOLUMES, render_scene
-from addon.core.scene import SceneItem, render_reference_scene
-from addon.core.settings import RenderSettings
-from addon.core.sparse import from_dense
-from addon.core.transfer import TransferFunction
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera, ViewCamera, box_footprint
+from addon.core.render.renderer import Renderer
+from addon.core.render.scene import SceneItem, render_reference_scene
+from addon.core.render.scene_renderer import MAX_VOLUMES, render_scene
+from addon.core.render.settings import RenderSettings
+from addon.core.volumes.sparse import from_dense
+from addon.core.volumes.volume import Volume
 from tests.volumes import TF, anisotropic, shell
 
 SIZE = 40

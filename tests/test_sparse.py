@@ -12,17 +12,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.core import sparse, vdb_io
-from addon.core.bricks import slot_ranges, visible_bricks
-from addon.core.camera import Camera
 from addon.core.errors import DeviceError, ReaderError, VolumeError
-from addon.core.evic import evic
-from addon.core.metrics import image_error
+from addon.core.measure.evic import evic
+from addon.core.measure.metrics import image_error
 from addon.core.opencl.devices import choose_device
-from addon.core.opencl.renderer import Renderer
-from addon.core.reference import render_reference
-from addon.core.settings import VARIANTS, RenderSettings
-from addon.core.volume import Volume
+from addon.core.render.camera import Camera
+from addon.core.render.reference import render_reference
+from addon.core.render.renderer import Renderer
+from addon.core.render.settings import VARIANTS, RenderSettings
+from addon.core.volumes import sparse, vdb_io
+from addon.core.volumes.bricks import slot_ranges, visible_bricks
+from addon.core.volumes.volume import Volume
 from tests.volumes import TF
 
 SIZE = 40

@@ -19,11 +19,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from addon.core import vdb_io
 from addon.core.errors import ReaderError
-from addon.core.readers import list_grids, read_volume
-from addon.core.vdb_io import list_vdb_grids, read_vdb, vdb_metadata, write_vdb
-from addon.core.volume import Volume
+from addon.core.volumes import vdb_io
+from addon.core.volumes.readers import list_grids, read_volume
+from addon.core.volumes.vdb_io import list_vdb_grids, read_vdb, vdb_metadata, write_vdb
+from addon.core.volumes.volume import Volume
 
 if not vdb_io.has_openvdb():
     pytest.skip("no OpenVDB Python module (needs Blender/bpy 4.4+)", allow_module_level=True)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.core.transfer import TransferFunction
-from addon.core.volume import Volume
+from addon.core.look.transfer import TransferFunction
+from addon.core.volumes.volume import Volume
 
 #: Transparent below 0.1, so empty space really is empty; a colour ramp above.
 TF = TransferFunction(points=((0.0, 0, 0, 0, 0), (0.1, 0, 0, 0, 0), (0.5, 1.0, 0.6, 0.3, 0.5),

@@ -17,7 +17,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from addon.core.images import write_png
+from addon.core.measure.images import write_png
 
 #: screenshot -> docs picture (halved)
 PICTURES = {"gui/shot1.rgb": "viewport_rendered.png", "gui/shot2.rgb": "viewport_orbited.png"}

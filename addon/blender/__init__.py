@@ -38,7 +38,7 @@ def register() -> None:
 
 
 def unregister() -> None:
-    from ..core.opencl.pool import release_all
+    from ..core.render import release_all
     from .volume_objects import forget_voxels
 
     global _cli

@@ -14,7 +14,7 @@ matrix.  The frame follows Blender's own rules
 
 An orthographic shift is a plain sideways move of the eye; a perspective
 shift is an off-axis frustum, which comes from Blender's own projection
-matrix (``calc_matrix_camera``) as a :class:`~..core.camera.ViewCamera`.  The
+matrix (``calc_matrix_camera``) as a :class:`~..core.render.camera.ViewCamera`.  The
 viewport's view does too (its window and view matrices), whatever it is:
 perspective, orthographic or looking through the camera, zoomed and panned.
 Images have square pixels: the frame's aspect ratio is the image's.
@@ -26,9 +26,8 @@ import math
 
 import numpy as np
 
-from ..core.camera import Camera, ViewCamera
 from ..core.errors import CameraError
-from ..core.scene import similarity_scale
+from ..core.render import Camera, ViewCamera, similarity_scale
 
 #: The 3D Viewport frames its view as a 36 mm sensor at twice the zoom (Blender's
 #: ``CAMERA_PARAM_ZOOM_INIT_PERSP``): 72 mm across the wider edge.

@@ -21,7 +21,7 @@ def detected(refresh: bool = False) -> list[dict]:
     """The dropdown's device entries, listed on first use (or when ``refresh``)."""
     global _ENTRIES, _ERROR
     if _ENTRIES is None or refresh:
-        from ..core.opencl.devices import NO_PLATFORM_HELP, device_menu_entries, list_devices
+        from ..core.opencl import NO_PLATFORM_HELP, device_menu_entries, list_devices
 
         try:
             devices = list_devices()
@@ -38,7 +38,7 @@ def device_label(spec: str) -> str:
     for entry in _ENTRIES or ():
         if entry["spec"] == spec:
             return entry["label"]
-    from ..core.opencl.devices import short_device_name
+    from ..core.opencl import short_device_name
 
     return short_device_name(spec)  # not listed yet this session (a reopened file), or typed by a script
 

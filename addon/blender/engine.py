@@ -25,25 +25,15 @@ from ..core.errors import VolrayError
 log = logging.getLogger(__name__)
 
 
-def engine_settings(props, width: int, height: int):
-    """The core's RenderSettings for the engine: Render Properties' step, threshold, brick and layout."""
-    from ..core.settings import RenderSettings
-
-    return RenderSettings(width=width, height=height, step=round(props.step, 6),
-                          ert_threshold=round(props.ert_threshold, 6), brick=props.brick,
-                          layout=props.layout_choice.lower())
-
-
 def render_image(depsgraph, width: int, height: int, window=None, camera=None, step_scale: float = 1.0):
     """Render the frame of ``depsgraph``: ``(RenderResult or None, Frame)``.
 
     ``window``: a pixel rectangle ``(x0, y0, w, h)``, row 0 at the top; ``camera``: a world-space
     camera (default: the scene camera); ``step_scale`` coarsens the step (the viewport while moving).
     """
-    from ..core.opencl.pool import parallel_renderer
-    from ..core.opencl.scene_renderer import render_scene
+    from ..core.render import parallel_renderer, render_scene
     from .camera_bridge import scene_camera
-    from .frame import scene_volumes
+    from .frame import engine_settings, scene_volumes
     from .ops.common import device_spec
 
     scene = depsgraph.scene

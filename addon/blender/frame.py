@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import VolrayError
-from ..core.scene import SceneItem
+from ..core.render import SceneItem
 
 
 def _matrix(m) -> np.ndarray:
@@ -49,6 +49,15 @@ class Frame:
         return [item.name for item in self.items]
 
 
+def engine_settings(props, width: int, height: int):
+    """The core's RenderSettings for the engine: Render Properties' step, threshold, brick, layout and TVS test."""
+    from ..core.render import RenderSettings
+
+    return RenderSettings(width=width, height=height, step=round(props.step, 6),
+                          ert_threshold=round(props.ert_threshold, 6), brick=props.brick,
+                          layout=props.layout_choice.lower(), tvs_test=props.tvs_test.lower())
+
+
 def scene_sources(depsgraph) -> tuple[list[Source], list[str]]:
     """The visible volume objects of ``depsgraph`` as :class:`Source` s, and those left out and why.
 
@@ -80,7 +89,7 @@ def load(sources: list[Source], cache, left_out: list[str] | None = None) -> Fra
     bpy-free, so the viewport's worker thread can read files.  A volume that cannot be read, or whose
     transform is not a similarity, is left out with the reason.
     """
-    from ..core.transfer import TransferFunction, preset_for, resolve
+    from ..core.look import TransferFunction, preset_for, resolve
 
     frame = Frame(left_out=list(left_out or []))
     for source in sources:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..core.settings import CHOICES
+from ..core.render import CHOICES
 from .device_menu import draw_device
 from .results_store import table_volumes, tvs_rbdv_ratios
 from .volume_objects import is_volray_volume
@@ -69,6 +69,26 @@ class VOLRAY_PT_transfer(bpy.types.Panel):
         draw_ramp(layout, props, "SCENE")
 
 
+class VOLRAY_PT_evic_options(bpy.types.Panel):
+    """How EVIC reads the volume: the three choices the thesis leaves open (docs/evic.md)."""
+
+    bl_label = "EVIC Options"
+    bl_idname = "VOLRAY_PT_evic_options"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = CATEGORY
+    bl_parent_id = "VOLRAY_PT_viewport"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.volray
+        layout.prop(props, "evic_intensities")
+        col = layout.column(align=True)
+        col.prop(props, "evic_absolute")
+        col.prop(props, "evic_wrap_rows")
+
+
 class VOLRAY_PT_render_settings(bpy.types.Panel):
     """Image size, sampling, variants, camera, device and benchmark options."""
 
@@ -86,6 +106,9 @@ class VOLRAY_PT_render_settings(bpy.types.Panel):
         col.prop(props, "step")
         col.prop(props, "ert_threshold")
         col.prop(props, "brick")
+        col = layout.column(align=True)
+        col.prop(props, "layout_choice")
+        col.prop(props, "tvs_test")
         row = layout.row(align=True)
         row.prop(props, "width")
         height = row.row(align=True)
@@ -103,6 +126,10 @@ class VOLRAY_PT_render_settings(bpy.types.Panel):
         if props.camera_source == "ORBIT":
             col.prop(props, "azimuth")
             col.prop(props, "elevation")
+            col.prop(props, "orbit_distance")
+            col.prop(props, "projection", text="")
+            if props.projection == "PERSPECTIVE":
+                col.prop(props, "fov")
         elif props.camera_source == "SCENE":
             col.prop(props, "match_scene_aspect")
         draw_device(layout, props, "VOLRAY_MT_devices")
@@ -245,6 +272,7 @@ class VOLRAY_PT_engine(VolrayEnginePanel, bpy.types.Panel):
         col.prop(props, "step")
         col.prop(props, "ert_threshold")
         col.prop(props, "brick")
+        layout.prop(props, "tvs_test")
         draw_device(layout, props, "VOLRAY_MT_devices")
 
 
@@ -291,5 +319,5 @@ class VOLRAY_PT_volume_transfer(bpy.types.Panel):
         draw_ramp(layout, own, "OBJECT")
 
 
-CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_results, VOLRAY_PT_engine,
-           VOLRAY_PT_engine_film, VOLRAY_PT_volume_transfer)
+CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_evic_options,
+           VOLRAY_PT_results, VOLRAY_PT_engine, VOLRAY_PT_engine_film, VOLRAY_PT_volume_transfer)

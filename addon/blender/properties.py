@@ -17,8 +17,8 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.settings import CHOICES, LAYOUTS
-from ..core.transfer import PRESETS
+from ..core.look import PRESETS
+from ..core.render import CHOICES, LAYOUTS
 
 PRESET_ITEMS = [("auto", "Auto", "Pick a preset from the volume's values (CT window for Hounsfield units)")] + [
     (name, name.replace("-", " ").title(), spec["description"]) for name, spec in PRESETS.items()]
@@ -45,6 +45,20 @@ ENGINE_VARIANT_ITEMS = [("AUTO", "AUTO", "Measure the scene and pick the variant
 LAYOUT_ITEMS = [(name.upper(), name.title(), text) for name, text in zip(LAYOUTS, (
     "The volume's own layout; AUTO measures and picks", "The whole box on the device",
     "The non-constant bricks on the device"))]
+
+TVS_TEST_ITEMS = [
+    ("OPACITY", "Opacity", "A sample is transparent when its classified opacity is zero (the model's test)"),
+    ("VALUE", "Value", "A sample is transparent when its value is zero: the thesis's literal test"),
+]
+
+PROJECTION_ITEMS = [("PERSPECTIVE", "Perspective", "A pinhole camera with the field of view below"),
+                    ("ORTHOGRAPHIC", "Orthographic", "Parallel rays framing the volume's bounding sphere")]
+
+EVIC_INTENSITY_ITEMS = [
+    ("NORMALIZED", "Normalised", "0..1 over the volume's value range, the values the renderer classifies"),
+    ("RAW", "Raw", "The data's own units (the thesis's literal reading; not invariant to an offset)"),
+    ("SHIFTED", "Shifted", "Data units shifted so that the minimum is 0"),
+]
 
 CAMERA_ITEMS = [
     ("SCENE", "Scene Camera", "Render from the scene's active camera"),
@@ -77,6 +91,23 @@ class VolraySettings(bpy.types.PropertyGroup):
     azimuth: FloatProperty(name="Azimuth", default=30.0, description="Orbit azimuth in degrees")
     elevation: FloatProperty(name="Elevation", default=20.0, min=-89.0, max=89.0,
                              description="Orbit elevation in degrees")
+    orbit_distance: FloatProperty(name="Distance", default=0.0, min=0.0, soft_max=20.0,
+                                  description="Orbit distance in radii of the volume's bounding sphere (0: the "
+                                              "distance that just fits it in the view)")
+    projection: EnumProperty(name="Projection", items=PROJECTION_ITEMS, default="PERSPECTIVE",
+                             description="How the orbit camera projects")
+    fov: FloatProperty(name="Field of View", default=30.0, min=1.0, max=170.0,
+                       description="The orbit camera's vertical field of view in degrees")
+    tvs_test: EnumProperty(name="TVS Test", items=TVS_TEST_ITEMS, default="OPACITY",
+                           description="What makes a sample transparent for TVS, RBDV, DELAY and FAST")
+    evic_intensities: EnumProperty(name="Intensities", items=EVIC_INTENSITY_ITEMS, default="NORMALIZED",
+                                   description="What EVIC takes a voxel's intensity to be")
+    evic_absolute: BoolProperty(name="Absolute Differences", default=False,
+                                description="Count |difference| above the mean (off: the signed difference, as "
+                                            "the thesis writes it)")
+    evic_wrap_rows: BoolProperty(name="Wrap Rows", default=True,
+                                 description="Pair the last voxel of a row with the first of the next, as the "
+                                             "thesis's single loop over the volume does")
     device: StringProperty(name="Device", default="",
                            description="OpenCL device: empty for automatic (GPU if any), 'cpu', 'gpu', 'P:D' "
                                        "or part of the device name")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from ..core.benchmark import to_json
+from ..core.measure import to_json
 from .image_blocks import result_image_name, show_in_image_editor, store_image
 
 
@@ -53,7 +53,7 @@ def store_results(context, results: dict, *, show: bool = True) -> list:
         note_volume(table, summary["name"], summary.get("evic"), summary["shape"][::-1], summary["layout"],
                     summary.get("transfer_function", ""))
     devices = results["devices"]
-    from ..core.opencl.devices import short_device_name
+    from ..core.opencl import short_device_name
 
     parallel = devices["parallel"]
     table.parallel_device = short_device_name(parallel["name"])
@@ -110,7 +110,7 @@ def mark_incomplete(context, note: str) -> None:
 
 def table_rows(table) -> list[tuple[int, object]]:
     """``(index, row)`` pairs in the thesis's layout: grouped by volume, variants in table order."""
-    from ..core.settings import CHOICES
+    from ..core.render import CHOICES
 
     order = {v: i for i, v in enumerate(CHOICES)}
     volumes: dict[str, int] = {}

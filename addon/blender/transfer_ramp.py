@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import TransferFunctionError
-from ..core.transfer import TransferFunction
+from ..core.look import TransferFunction
 
 #: Name of the texture datablock that owns the ramp.
 RAMP_NAME = "Volray Transfer"
@@ -134,7 +134,7 @@ def object_transfer(obj, scene_props) -> str | TransferFunction:
 
 def resolve_transfer(spec: str | TransferFunction, volume) -> TransferFunction:
     """The core function of ``spec`` for ``volume``: ``"auto"`` measures it (``preset_for``)."""
-    from ..core.transfer import preset_for, resolve
+    from ..core.look import preset_for, resolve
 
     if isinstance(spec, TransferFunction):
         return spec

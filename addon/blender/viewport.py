@@ -66,7 +66,7 @@ def coarse_size(width: int, height: int) -> tuple[int, int]:
 
 def render_job(renderer, cache, job: Job, level: str):
     """Render one level of ``job`` (worker thread, no bpy): ``(RenderResult or None, Frame)``."""
-    from ..core.opencl.scene_renderer import render_scene
+    from ..core.render import render_scene
     from .frame import load
 
     width, height = (job.width, job.height) if level == "refined" else coarse_size(job.width, job.height)
@@ -135,7 +135,7 @@ class Viewport:
 
     def _post(self, context, scene, r3d, width: int, height: int) -> None:
         from .camera_bridge import viewport_camera
-        from .engine import engine_settings
+        from .frame import engine_settings
         from .ops.common import device_spec
 
         sources, left_out, _key = self._scene
@@ -174,8 +174,8 @@ class Viewport:
     # ------------------------------------------------------------ worker thread
     def _run(self) -> None:
         from ..core.errors import VolrayError
-        from ..core.opencl.devices import choose_device
-        from ..core.opencl.renderer import Renderer
+        from ..core.opencl import choose_device
+        from ..core.render import Renderer
         from .volume_objects import VOXELS
 
         renderers: dict = {}

@@ -3,7 +3,7 @@
 Blender cannot hand Python the voxels of a volume grid, so each object
 remembers its VDB file and grid in custom properties, and the voxels are read
 through the core (and kept in memory for the session).  A ``.vdb`` is read as
-its bricks (:class:`~..core.sparse.SparseVolume`): memory follows the active
+its bricks (:class:`~..core.volumes.sparse.SparseVolume`): memory follows the active
 voxels, not the box.
 """
 
@@ -14,10 +14,7 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import VolrayError
-from ..core.importing import ImportPlan
-from ..core.sparse import SparseVolume
-from ..core.volume import Volume
-from ..core.voxel_cache import VoxelCache
+from ..core.volumes import ImportPlan, SparseVolume, Volume, VoxelCache
 from .preferences import PACKAGE, preferences
 
 #: Voxels read this session, keyed by (file, grid name, grid index); the index tells apart grids with the

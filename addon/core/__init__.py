@@ -1,7 +1,13 @@
-"""The bpy-free core of Volray.
+"""The bpy-free core of Volray, in rooms named after the pipeline from a file to a measured image.
 
-Everything here runs and tests with plain Python and numpy: volumes and their
-readers, transfer functions, cameras, the OpenCL backend, EVIC, the float64
-reference renderer, error metrics and benchmarks.  Heavy or optional modules
-(pyopencl, openvdb, reader libraries) are imported where they are used.
+``volumes/``  from a file (or a generator) to voxels in memory: the dense box or the sparse atlas
+``look/``     what a value looks like: transfer functions and the first look
+``opencl/``   the device underneath: drivers, the kernel loader and its cache
+``render/``   rays through the volumes: cameras, settings, the OpenCL renderers, AUTO, the float64 reference
+``measure/``  EVIC, image error, the benchmark behind the speedup table, tables and PNGs
+``errors``    the domain errors every room raises; ``cli`` the command line over all of them
+
+A room imports only rooms before it in this list (``tests/test_rooms.py``), and each imports with plain
+Python and numpy.  Heavy or optional modules (pyopencl, openvdb, the readers' libraries) are imported
+where they are used.
 """

@@ -106,7 +106,7 @@ def benchmark_parser(prog: str) -> argparse.ArgumentParser:
 
 def parse_camera(text: str, projection: str, fov: float):
     """A camera factory from the ``--camera`` text."""
-    from .camera import Camera
+    from .render.camera import Camera
 
     try:
         if text.startswith("orbit"):
@@ -126,7 +126,7 @@ def parse_camera(text: str, projection: str, fov: float):
 
 def reader_options(path: str, args) -> dict:
     """The options the reader of ``path`` takes from the command line (``--grid`` for VDB, ``--raw-*``)."""
-    from .readers import detect_format
+    from .volumes.readers import detect_format
 
     fmt = detect_format(path)
     if fmt == "vdb" and args.grid:
@@ -141,8 +141,8 @@ def reader_options(path: str, args) -> dict:
 
 def load_volumes(specs: list[str], args):
     """Volumes from files or ``sample:NAME[:N]`` specs."""
-    from .phantoms import make_sample
-    from .readers import read_volume
+    from .volumes.phantoms import make_sample
+    from .volumes.readers import read_volume
 
     volumes = []
     for spec in specs:
@@ -184,8 +184,8 @@ def writable_folder(path: Path, what: str) -> Path:
 
 def run_benchmark(args, prog: str, warmup: int = 1) -> int:
     """``render`` and ``benchmark``: images, ``results.json`` and a line per run."""
-    from .benchmark import BenchmarkConfig, benchmark, to_json
-    from .settings import RenderSettings
+    from .measure.benchmark import BenchmarkConfig, benchmark, to_json
+    from .render.settings import RenderSettings
 
     json_path = Path(args.json) if args.json else Path(args.out) / "results.json"
     try:
@@ -196,11 +196,11 @@ def run_benchmark(args, prog: str, warmup: int = 1) -> int:
                                  sequential=args.sequential, reference=args.reference, device=args.device)
         camera = parse_camera(args.camera, args.projection, args.fov)
         if args.transfer != "auto":
-            from .transfer import resolve
+            from .look.transfer import resolve
 
             resolve(args.transfer)  # fail on a bad preset before reading any volume
         volumes = load_volumes(args.volumes, args)
-        from .opencl.pool import parallel_renderer
+        from .render.pool import parallel_renderer
 
         parallel_renderer(args.device)  # a device that is not there is refused before anything is written
         if json_path.is_dir():
@@ -223,7 +223,7 @@ def run_benchmark(args, prog: str, warmup: int = 1) -> int:
 
 def run_evic(args, prog: str) -> int:
     """``evic``: one JSON object per volume on stdout (a list)."""
-    from .opencl.evic_cl import evic_on_device
+    from .measure.evic_cl import evic_on_device
 
     try:
         if args.json:

@@ -67,8 +67,8 @@ def write_formats(data: np.ndarray) -> dict[str, tuple[Path, dict]]:
         tifffile.imwrite(folder / f"slice{k}.tif", plane)
     files["tiff_folder"] = (folder, {})
     files["dicom"] = (write_dicom(data, FILES / "dicom"), {})
-    vdb_io = module("core.vdb_io")
-    volume_module = module("core.volume")
+    vdb_io = module("core.volumes.vdb_io")
+    volume_module = module("core.volumes.volume")
     vdb_io.write_vdb(volume_module.Volume(data.astype(np.float32), name="shell"), FILES / "shell.vdb")
     files["vdb"] = (FILES / "shell.vdb", {})
     return files
@@ -146,7 +146,7 @@ def main() -> None:
     for variant in ("bvr", "ert", "ess", "tvs", "rbdv", "fast"):
         setattr(props, f"use_{variant}", variant in ("bvr", "tvs", "rbdv", "fast"))
     assert bpy.ops.volray.evic() == {"FINISHED"}
-    evic_module = module("core.evic")
+    evic_module = module("core.measure.evic")
     voxels = module("blender.volume_objects").voxels_of(obj)
     numpy_evic = evic_module.evic(voxels.to_dense() if voxels.layout == "sparse" else voxels).value
     REPORT["evic"] = {"operator": props.evic, "numpy": float(numpy_evic)}

@@ -54,13 +54,13 @@ def image_size(context, props) -> tuple[int, int]:
 
 def render_settings(props, size: tuple[int, int] | None = None):
     """The core's RenderSettings from the scene's Volray settings (``size`` overrides Width x Height)."""
-    from ...core.settings import RenderSettings
+    from ...core.render import RenderSettings
 
     width, height = size or (props.width, props.height)
     # FloatProperty stores float32: round so 0.98 is reported as 0.98, not 0.9800000190734863.
     return RenderSettings(width=width, height=height, step=round(props.step, 6),
                           ert_threshold=round(props.ert_threshold, 6), brick=props.brick,
-                          layout=props.layout_choice.lower())
+                          layout=props.layout_choice.lower(), tvs_test=props.tvs_test.lower())
 
 
 def device_spec(context, props) -> str | None:
@@ -75,7 +75,7 @@ def device_spec(context, props) -> str | None:
 
 def camera_for(context, props, obj, width: int, height: int):
     """The core camera the settings ask for, in the object's local frame."""
-    from ...core.camera import Camera
+    from ...core.render import Camera
     from ..camera_bridge import from_blender_camera, from_view
     from ..volume_objects import voxels_of
 
@@ -87,4 +87,5 @@ def camera_for(context, props, obj, width: int, height: int):
             raise VolrayError("no 3D Viewport here: run from the viewport or choose Scene Camera or Orbit")
         space = getattr(context, "space_data", None)
         return from_view(region, obj, width, height, lens=getattr(space, "lens", 50.0), scene=context.scene)
-    return Camera.orbit_volume(voxels_of(obj), props.azimuth, props.elevation)
+    return Camera.orbit_volume(voxels_of(obj), props.azimuth, props.elevation, props.orbit_distance or None,
+                               fov_deg=round(props.fov, 4), projection=props.projection.lower())

@@ -16,7 +16,7 @@ class VOLRAY_OT_device_info(bpy.types.Operator):
 
     def execute(self, context):
         from ...core.errors import DeviceError
-        from ...core.opencl.devices import NO_PLATFORM_HELP, list_devices
+        from ...core.opencl import NO_PLATFORM_HELP, list_devices
 
         try:
             devices = list_devices()

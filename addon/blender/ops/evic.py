@@ -15,13 +15,15 @@ class VOLRAY_OT_evic(NeedsVolume, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ...core.opencl.evic_cl import evic_on_device
+        from ...core.measure import evic_on_device
         from ..volume_objects import voxels_of
         from .common import device_spec
 
         try:
             voxels = voxels_of(context.active_object)
-            result = evic_on_device(voxels, device_spec(context, context.scene.volray))
+            props = context.scene.volray
+            result = evic_on_device(voxels, device_spec(context, props), intensities=props.evic_intensities.lower(),
+                                    absolute=props.evic_absolute, wrap_rows=props.evic_wrap_rows)
         except Exception as exc:  # noqa: BLE001
             return report_error(self, exc)
         from ..results_store import note_volume

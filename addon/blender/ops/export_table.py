@@ -18,7 +18,7 @@ FORMATS = [("MARKDOWN", "Markdown", "Tables in the thesis's layout", ".md"),
 
 def render_table(results: dict, fmt: str) -> str:
     """The results in one of the export formats."""
-    from ...core.tables import results_csv, results_markdown
+    from ...core.measure import results_csv, results_markdown
 
     if fmt == "MARKDOWN":
         return results_markdown(results)

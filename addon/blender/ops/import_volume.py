@@ -57,7 +57,7 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
         raw.prop(self, "raw_offset")
 
     def execute(self, context):
-        from ...core.importing import prepare_import
+        from ...core.volumes import prepare_import
         from ..volume_objects import cache_dir, create_volume_object
 
         path = self.filepath

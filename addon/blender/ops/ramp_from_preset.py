@@ -37,7 +37,7 @@ class VOLRAY_OT_ramp_from_preset(bpy.types.Operator):
                          description="Whose colour ramp to fill")
 
     def execute(self, context):
-        from ...core.transfer import preset, preset_for
+        from ...core.look import preset, preset_for
         from ..transfer_ramp import fill_ramp, ramp_texture
         from ..volume_objects import is_volray_volume, voxels_of
 

@@ -10,7 +10,7 @@ from .common import NeedsVolume, camera_for, device_spec, image_size, render_set
 def run_benchmark(context, *, sequential: bool, reference: bool, repeats: int, warmup: int, progress=None,
                   variants=None, settings=None):
     """The one core call behind Render, Benchmark and Preview, with the results stored in the scene."""
-    from ...core.benchmark import BenchmarkConfig, benchmark
+    from ...core.measure import BenchmarkConfig, benchmark
     from ..properties import chosen_variants
     from ..results_store import store_results
     from ..transfer_ramp import transfer_for

@@ -1,0 +1,19 @@
+"""Volumes: from a file, or a generator, to voxels in memory.
+
+``volume``       :class:`Volume`, a box of voxels with its spacing, origin and value range
+``readers/``     one reader per format (NIfTI, NRRD, DICOM, TIFF, NumPy, raw) behind :func:`read_volume`
+``vdb_io``       OpenVDB files: the ``.vdb`` an import writes, and grids read back dense or sparse
+``sparse``       :class:`SparseVolume`, the atlas of non-constant 8^3 bricks and its two-level index
+``bricks``       per-brick value ranges, and which bricks a step table leaves visible
+``voxel_cache``  the session's voxels of ``.vdb`` files, by path and grid, within a memory budget
+``phantoms``     generated volumes with known structure (shells, slabs, Marschner-Lobb, samples)
+``importing``    an import's plan: read, check, and write the ``.vdb`` Blender opens
+"""
+
+from .importing import ImportPlan, prepare_import
+from .readers import read_volume
+from .sparse import SparseVolume
+from .volume import Volume
+from .voxel_cache import VoxelCache
+
+__all__ = ["ImportPlan", "SparseVolume", "Volume", "VoxelCache", "prepare_import", "read_volume"]
