@@ -105,8 +105,9 @@ def viewport_frames(volume_path: str, width: int, height: int, repeats: int) -> 
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            result, _frame = viewport.render_job(renderer, cache, job, level)
+            rendered, _frame = viewport.render_job(renderer, cache, job, level)
             times.append(time.perf_counter() - t0)
+        result = rendered.results[0]
         out[f"{level}_s"] = statistics.median(times)
         out[f"{level}_all_s"] = times
         out[f"{level}_kernel_s"] = result.kernel_s

@@ -27,7 +27,7 @@ __kernel void render(KERNEL_ARGS)
     PACKET_PROLOGUE
     vi live = MASK(i < k.n);
     vi held = V0;                   /* lanes holding a visible sample (at their i), not yet shaded */
-    Colour hc = {F0, F0, F0, F0};   /* its colour */
+    Colour hc = no_colour();   /* its colour */
     while (any_lane(live)) {
         vi go = live & ~held;
         PACKET_POINTS               /* a held lane's i has not moved: this is still its sample */
@@ -39,7 +39,7 @@ __kernel void render(KERNEL_ARGS)
         if (waiting >= DELAY_LANES || (waiting && !any_lane(live & ~held))) {
             Weight w = keep_weight(shade_packet(G, P, x, y, z, hc, &k), held);
             shaded += COUNT(held);
-            composite_packet(&acc, w, hc.tau, held);
+            composite_packet(&acc, w, hc, held);
             i = held ? i + 1 : i;
             held = V0;
             live = MASK(i < k.n);

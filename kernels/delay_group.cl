@@ -36,7 +36,7 @@ __kernel void render(KERNEL_ARGS)
     int first = get_local_id(0) == 0 && get_local_id(1) == 0;
     vi live = MASK(i < k.n);
     vi held = V0;                   /* holding a visible sample (at i), not yet shaded */
-    Colour hc = {F0, F0, F0, F0};   /* its colour */
+    Colour hc = no_colour();   /* its colour */
     for (;;) {
         if (first) votes[0] = votes[1] = 0;
         barrier(CLK_LOCAL_MEM_FENCE);
@@ -60,7 +60,7 @@ __kernel void render(KERNEL_ARGS)
                 Packet kk = cast_packet(P, VR_MIN(gx, P->rect.x - 1), VR_MIN(gy, P->rect.y - 1));
                 Weight w = keep_weight(shade_packet(G, P, x, y, z, hc, &kk), held);
                 shaded += COUNT(held);
-                composite_packet(&acc, w, hc.tau, held);
+                composite_packet(&acc, w, hc, held);
                 i = i + 1;
                 held = V0;
                 live = MASK(i < k.n);

@@ -8,14 +8,14 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(G, P, x, y, z);
+        Sample s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, P, s);
         taken += COUNT(live);
         Weight w = shade_packet(G, P, x, y, z, c, &k);
         shaded += COUNT(live);
-        composite_packet(&acc, w, c.tau, live);
+        composite_packet(&acc, w, c, live);
         i = live ? i + 1 : i;
-        vi stop = live & MASK(acc.depth > P->misc.y);
+        vi stop = live & OPAQUE_P(acc, P);
         stopped += COUNT(stop & MASK(i < k.n));
         live = live & ~stop & MASK(i < k.n);
     }

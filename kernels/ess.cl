@@ -19,12 +19,12 @@ __kernel void render(KERNEL_ARGS)
         }
         vi work = live & ~skip;
         if (any_lane(work)) {
-            vf s = sample_packet(G, P, x, y, z);
+            Sample s = sample_packet(G, P, x, y, z);
             Colour c = classify_packet(lut, P, s);
             taken += COUNT(work);
             Weight w = shade_packet(G, P, x, y, z, c, &k);
             shaded += COUNT(work);
-            composite_packet(&acc, w, c.tau, work);
+            composite_packet(&acc, w, c, work);
             i = work ? i + 1 : i;
         }
         live = MASK(i < k.n);

@@ -20,7 +20,7 @@ __kernel void render(KERNEL_ARGS)
         }
         vi work = live & ~skip;
         if (any_lane(work)) {
-            vf s = sample_packet(G, P, x, y, z);
+            Sample s = sample_packet(G, P, x, y, z);
             Colour c = classify_packet(lut, P, s);
             taken += COUNT(work);
             vi lit = work & MASK(VISIBLE_P(s, c));
@@ -31,9 +31,9 @@ __kernel void render(KERNEL_ARGS)
             } else {
                 w = no_weight();
             }
-            composite_packet(&acc, w, c.tau, work);
+            composite_packet(&acc, w, c, work);
             i = work ? i + 1 : i;
-            vi stop = work & MASK(acc.depth > P->misc.y);
+            vi stop = work & OPAQUE_P(acc, P);
             stopped += COUNT(stop & MASK(i < k.n));
             live = live & ~stop;
         }

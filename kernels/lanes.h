@@ -268,8 +268,22 @@ VR_INLINE vi clip_packet(const Params *P, Packet *k)
     return first;
 }
 
+#if SHADING_MATERIAL
+/* The material model's sample, classification, shading and compositing (docs/model.md, "The material
+ * model"): the same names, so every variant's loop runs under either model unchanged. */
+#include "material.h"
+#else
+/* A sample of the transfer-function model: the volume's one value per lane. */
+typedef vf Sample;
+
 /* A classified packet: colour and optical depth per lane (zero for NaN). */
 typedef struct { vf r, g, b, tau; } Colour;
+
+VR_INLINE Colour no_colour(void)
+{
+    Colour c = {F0, F0, F0, F0};
+    return c;
+}
 
 /* Every lane's (r, g, b, tau) from the table (see classify).  With LUT_SPAN, a packet none of whose
  * lanes lies inside the table's visible span (P->span: table positions [x, y), outside which both
@@ -356,8 +370,9 @@ VR_INLINE AccumP accum_packet(void)
 /* Front to back on the lanes in mask m (see composite); the others are untouched.  The
  * transmittance is always exp(-depth); it is recomputed only when some lane's depth grew, so
  * transparent samples (most of them, where TVS pays) cost no exp, and the image is unchanged. */
-VR_INLINE void composite_packet(AccumP *a, Weight w, vf tau, vi m)
+VR_INLINE void composite_packet(AccumP *a, Weight w, Colour c, vi m)
 {
+    vf tau = c.tau;
     a->r = m ? a->r + a->trans * w.r : a->r;
     a->g = m ? a->g + a->trans * w.g : a->g;
     a->b = m ? a->b + a->trans * w.b : a->b;
@@ -378,6 +393,9 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
     return k;
 }
 
+/* ERT's test per lane: the optical depth past the stop (P->misc.y, from the opacity threshold). */
+#define OPAQUE_P(acc, P) MASK((acc).depth > (P)->misc.y)
+
 /* TVS's test per lane: the classified opacity, or the thesis's raw value. */
 #if TVS_TEST_VALUE
 #define VISIBLE_P(s, c) ((s) > 0.0f)
@@ -391,12 +409,12 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
 VR_INLINE void sample_or_hold(Grid *G, const Params *P, __global const float4 *lut, vf x, vf y, vf z, vi go,
                               AccumP *acc, vi *i, vi *held, Colour *hc, vi *taken)
 {
-    vf s = sample_packet(G, P, x, y, z);
+    Sample s = sample_packet(G, P, x, y, z);
     Colour c = classify_packet(lut, P, s);
     *taken += COUNT(go);
     vi lit = go & MASK(VISIBLE_P(s, c));
     vi dark = go & ~lit;
-    composite_packet(acc, no_weight(), c.tau, dark);
+    composite_packet(acc, no_weight(), c, dark);
     *i = dark ? *i + 1 : *i;
     hc->r = lit ? c.r : hc->r; hc->g = lit ? c.g : hc->g; hc->b = lit ? c.b : hc->b;
     hc->tau = lit ? c.tau : hc->tau;
@@ -417,6 +435,8 @@ VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4
         counters[y * P->rect.x + x] = (int4)(t.a[l], s.a[l], k.a[l], e.a[l]);
     }
 }
+
+#endif /* SHADING_MATERIAL */
 
 /* Common prologue: one work-item per packet of PACKET_COLS x PACKET_ROWS pixels of the rect. */
 #define PACKET_PROLOGUE                                                        \

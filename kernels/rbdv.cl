@@ -8,7 +8,7 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(G, P, x, y, z);
+        Sample s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, P, s);
         taken += COUNT(live);
         vi lit = live & MASK(VISIBLE_P(s, c));
@@ -19,7 +19,7 @@ __kernel void render(KERNEL_ARGS)
         } else {
             w = no_weight();
         }
-        composite_packet(&acc, w, c.tau, live);
+        composite_packet(&acc, w, c, live);
         i = live ? i + 1 : i;
         live = MASK(i < k.n);
     }

@@ -73,7 +73,7 @@ __kernel void sample_only(KERNEL_ARGS)
         gradient_packet(G, P, x, y, z, &gx, &gy, &gz);
         s = c.r + c.g + c.b + c.tau + gx + gy + gz;
 #elif STAGE == 3
-        composite_packet(&acc, shade_packet(G, P, x, y, z, c, &k), c.tau, live);
+        composite_packet(&acc, shade_packet(G, P, x, y, z, c, &k), c, live);
 #endif
         sum = live ? sum + s : sum;
         taken += COUNT(live);

@@ -17,9 +17,17 @@
 #define MAX_VOLUMES 8
 #endif
 
+/* Each volume's table: its 1024 entries of the transfer function's, or the material model's one table,
+ * in which each volume finds its own block (material.h). */
+#if SHADING_MATERIAL
+#define VOLUME_TABLE(lut, v) (lut)
+#else
+#define VOLUME_TABLE(lut, v) ((lut) + (v) * LUT_SIZE)
+#endif
+
 __kernel void render_scene(__global const VOXEL_T *vol, __global const int *index, __global const float4 *lut,
                            __global const Params *volumes, const int count, __global const uchar *visible,
-                           __global float4 *out, __global int4 *counters)
+                           __global float4 *out, __global int4 *counters, __global const GRAD_T *shadows)
 {
     const Params P0 = volumes[0];  /* image, rect and the stop depth are shared by every volume */
     int gx = get_global_id(0), gy = get_global_id(1);
@@ -31,7 +39,7 @@ __kernel void render_scene(__global const VOXEL_T *vol, __global const int *inde
     for (int v = 0; v < count; ++v) {
         PV[v] = volumes[v];
         K[v] = cast_packet(&PV[v], gx, gy);
-        G[v] = grid_init(vol, index + PV[v].bricks.x, (__global const GRAD_T *)0);  /* six-read gradients */
+        G[v] = grid_init(vol, index + PV[v].bricks.x, shadows);  /* six-read gradients; the material's shadows */
         I[v] = clip_packet(&PV[v], &K[v]);   /* each volume's ray cut to its visible bricks' box */
     }
     AccumP acc = accum_packet();
@@ -57,17 +65,17 @@ __kernel void render_scene(__global const VOXEL_T *vol, __global const int *inde
             skipped += 1;
             continue;
         }
-        float s = sample_packet(g, P, x, y, z);
-        Colour c = classify_packet(lut + next * LUT_SIZE, P, s);
+        Sample s = sample_packet(g, P, x, y, z);
+        Colour c = classify_packet(VOLUME_TABLE(lut, next), P, s);
         taken += 1;
         Weight w = no_weight();
         if (VISIBLE_P(s, c)) {
             w = shade_packet(g, P, x, y, z, c, k);
             shaded += 1;
         }
-        composite_packet(&acc, w, c.tau, MASK(1));
+        composite_packet(&acc, w, c, MASK(1));
         I[next] = i + 1;
-        if (acc.depth > P0.misc.y) {
+        if (any_lane(OPAQUE_P(acc, &P0))) {
             for (int v = 0; v < count; ++v) stopped |= I[v] < K[v].n;
             break;
         }

@@ -19,12 +19,20 @@
 typedef struct {
     __global const VOXEL_T *vol;  /* slots of 9^3 values */
     __global const int *index;    /* top table, then blocks */
+#if SHADING_MATERIAL
+    __global const GRAD_T *grad;  /* the material model's shadow and ambient volumes (material.h) */
+#endif
 } Grid;
 
-/* grad is unused: the atlas has no gradient volume (its one-sided apron holds no -1 neighbours). */
+/* grad is unused by the transfer function: the atlas has no gradient volume (its one-sided apron
+ * holds no -1 neighbours). */
 VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index, __global const GRAD_T *grad)
 {
+#if SHADING_MATERIAL
+    Grid g = {vol, index, grad};
+#else
     Grid g = {vol, index};
+#endif
     return g;
 }
 

@@ -8,7 +8,7 @@ __kernel void render(KERNEL_ARGS)
     vi live = MASK(i < k.n);
     while (any_lane(live)) {
         PACKET_POINTS
-        vf s = sample_packet(G, P, x, y, z);
+        Sample s = sample_packet(G, P, x, y, z);
         Colour c = classify_packet(lut, P, s);
         taken += COUNT(live);
         vi lit = live & MASK(VISIBLE_P(s, c));
@@ -16,11 +16,11 @@ __kernel void render(KERNEL_ARGS)
         if (any_lane(lit)) {
             w = shade_packet(G, P, x, y, z, c, &k);
             shaded += COUNT(lit);
-            composite_packet(&acc, w, c.tau, lit);
+            composite_packet(&acc, w, c, lit);
         }
         if (any_lane(live & ~lit)) {
             w = no_weight();
-            composite_packet(&acc, w, c.tau, live & ~lit);
+            composite_packet(&acc, w, c, live & ~lit);
         }
         i = live ? i + 1 : i;
         live = MASK(i < k.n);

@@ -24,6 +24,9 @@
  *   -DVOXEL_SIGNED=0|1                  1: VOXEL_T is signed (how a fused record's value is unpacked)
  *   -DSHININESS_INT=0|n                 n > 0: the specular power is that integer, taken by squaring (no pow)
  *   -DLUT_SPAN=0|1                      1: a packet outside the table's visible span skips the lookup (lanes.h)
+ *   -DSHADING_MATERIAL=0|1              1: the material model (material.h): the material's coefficients from
+ *                                       several grids, lights, shadow volumes, the world; 0: the transfer function
+ *   -DMATERIAL_CHANNELS=n               the material model's grids per sample (material.h)
  */
 /* No fused multiply-adds: a packet and a single ray then round identically,
  * so the 1-lane sequential baseline and the 8-lane parallel build give the
@@ -77,6 +80,9 @@
 #endif
 #ifndef LUT_SPAN
 #define LUT_SPAN 1
+#endif
+#ifndef SHADING_MATERIAL
+#define SHADING_MATERIAL 0
 #endif
 
 /* Only float4/int4 members: the host mirrors this with a numpy dtype and no

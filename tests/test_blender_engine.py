@@ -135,6 +135,10 @@ def test_percentage_crop_and_transparency(clean_scene, modules, tmp_path):
     world = clean_scene.world or bpy.data.worlds.new("World")
     clean_scene.world = world
     world.color = (0.2, 0.4, 0.6)
+    if world.node_tree is not None and "Background" in world.node_tree.nodes:  # what Cycles renders behind
+        background = world.node_tree.nodes["Background"]
+        background.inputs["Color"].default_value = (0.1, 0.2, 0.3, 1.0)
+        background.inputs["Strength"].default_value = 2.0
     opaque = f12(bpy, clean_scene, tmp_path, "opaque")
     np.testing.assert_allclose(opaque[..., 3], 1.0)
     expected = full[..., :3] + (1.0 - full[..., 3:4]) * np.array([0.2, 0.4, 0.6], np.float32)

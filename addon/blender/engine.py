@@ -15,7 +15,9 @@ thread (:mod:`.viewport`), so the UI never waits for a frame.
 
 from __future__ import annotations
 
+import itertools
 import logging
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -25,48 +27,70 @@ from ..core.errors import VolrayError
 log = logging.getLogger(__name__)
 
 
-def render_image(depsgraph, width: int, height: int, window=None, camera=None, step_scale: float = 1.0):
-    """Render the frame of ``depsgraph``: ``(RenderResult or None, Frame)``.
+@dataclass
+class Job:
+    """A frame ready to render: loaded once, then rendered in bands or whole."""
 
-    ``window``: a pixel rectangle ``(x0, y0, w, h)``, row 0 at the top; ``camera``: a world-space
-    camera (default: the scene camera); ``step_scale`` coarsens the step (the viewport while moving).
+    frame: object
+    lighting: object
+    settings: object
+    camera: object
+    renderer: object
+    variant: str
+
+
+def prepare(depsgraph, width: int, height: int, camera=None, step_scale: float = 1.0) -> Job:
+    """Read the frame of ``depsgraph`` (voxels, materials, lights) and what renders it (main thread).
+
+    ``camera``: a world-space camera (default: the scene camera); ``step_scale`` coarsens the step.
     """
-    from ..core.render import parallel_renderer, render_scene
+    from ..core.render import parallel_renderer
     from .camera_bridge import scene_camera
-    from .frame import engine_settings, scene_volumes
+    from .frame import engine_settings, frame_lighting, scene_volumes
     from .ops.common import device_spec
 
     scene = depsgraph.scene
     props = scene.volray
     frame = scene_volumes(depsgraph)
-    if not frame.items:
-        return None, frame
+    lighting, notes = frame_lighting(depsgraph) if frame.material_items else (None, [])
+    frame.notes += notes
     settings = engine_settings(props, width, height)
     if step_scale != 1.0:
         settings = settings.with_(step=settings.step * step_scale)
-    if camera is None:
+    if camera is None and not frame.empty:
         cam = scene.camera
         camera = scene_camera(cam.evaluated_get(depsgraph) if cam is not None else None, width, height, depsgraph)
-    renderer = parallel_renderer(device_spec(bpy.context, props))[0]
-    if len(frame.items) == 1:
-        item = frame.items[0]
-        result = renderer.render(item.volume, item.tf, item.local_camera(camera), settings, props.engine_variant,
-                                 window=window)
-    else:
-        result = render_scene(renderer, frame.items, camera, settings, window=window)
-    return result, frame
+    renderer = parallel_renderer(device_spec(bpy.context, props))[0] if not frame.empty else None
+    return Job(frame, lighting, settings, camera, renderer, props.engine_variant)
 
 
-def stats_text(result, frame) -> str:
-    """One line for Blender's status bar: what was rendered, how, how long."""
-    if result is None:
+def render_image(depsgraph, width: int, height: int, window=None, camera=None, step_scale: float = 1.0):
+    """Render the frame of ``depsgraph``: ``(Rendered or None, Frame)``; ``window`` a pixel rectangle
+    ``(x0, y0, w, h)``, row 0 at the top (see :func:`prepare`)."""
+    from .frame import render_frame
+
+    job = prepare(depsgraph, width, height, camera, step_scale)
+    if job.frame.empty:
+        return None, job.frame
+    return render_frame(job.renderer, job.frame, job.lighting, job.camera, job.settings, job.variant,
+                        window=window), job.frame
+
+
+def stats_text(rendered, frame) -> str:
+    """One line for Blender's status bar: what was rendered, how, how long, what was left out."""
+    if rendered is None:
         return "Volray: no volume to render" + (f" ({'; '.join(frame.left_out)})" if frame.left_out else "")
-    what = frame.names[0] if len(frame.items) == 1 else f"{len(frame.items)} volumes jointly"
-    variant = (result.auto or {}).get("variant", result.variant)
-    text = f"Volray: {what}, {variant} on the {result.layout} layout, kernel {result.kernel_s * 1e3:.0f} ms"
+    text = f"Volray: {rendered.text}"
+    notes = frame.notes + _notes(rendered)
+    if notes:
+        text += f"; {len(notes)} note(s) in the Info editor: {notes[0]}"
     if frame.left_out:
         text += f"; left out: {'; '.join(frame.left_out)}"
     return text
+
+
+#: F12 renders in this many horizontal bands, so Esc stops between them and the image fills in.
+BANDS = 4
 
 
 class VolrayRenderEngine(bpy.types.RenderEngine):
@@ -91,28 +115,59 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
 
     # --------------------------------------------------------------- F12
     def render(self, depsgraph) -> None:
-        from .frame import background, border, frame_size, to_result
+        """F12: the frame in :data:`BANDS` bands, each shown as it finishes; Esc stops between stages
+        (the shadow volumes) and bands, and what was rendered stays."""
+        from .frame import background, border, frame_size, render_frame, to_result
 
         scene = depsgraph.scene
         width, height = frame_size(self)
         window = border(scene.render, width, height)
         x0, y0, x1, y1 = window or (0, 0, width, height)
-        pixels = np.zeros((y1 - y0) * (x1 - x0) * 4, dtype=np.float32)
+        back = background(scene)
+        image = np.zeros((height, width, 4), np.float32)
+        trans = np.ones((height, width, 3), np.float32)
+        out = self.begin_result(0, 0, x1 - x0, y1 - y0)
+        out.layers[0].passes["Combined"].rect.foreach_set(to_result(image, window, back))
+        rendered, frame = None, None
         try:
-            top = (x0, height - y1, x1 - x0, y1 - y0)  # the core counts rows from the top
-            result, frame = render_image(depsgraph, width, height, window=top)
-            image = result.image if result is not None else np.zeros((height, width, 4), np.float32)
-            pixels = to_result(image, window, background(scene))
-            self.update_stats("", stats_text(result, frame))
-            for line in frame.left_out:
-                self.report({"WARNING"}, line)
+            self.update_stats("", "Volray: reading the volumes")
+            shown = [0.0]
+
+            def progress(stage, done, total):
+                self.update_stats("", f"Volray: {stage} {done} of {total}")
+                self.update_progress(0.3 * done / max(1, total))
+                shown[0] = 0.3
+
+            job = prepare(depsgraph, width, height)
+            frame = job.frame
+            bands = _bands(x0, height - y1, x1 - x0, y1 - y0, BANDS) if not frame.empty else []
+            for n, band in enumerate(bands):
+                if self.test_break():
+                    break
+                self.update_stats("", f"Volray: rendering band {n + 1} of {len(bands)}")
+                rendered = render_frame(job.renderer, frame, job.lighting, job.camera, job.settings, job.variant,
+                                        window=band, progress=progress, stop=self.test_break)
+                if rendered is None:
+                    break
+                bx, by, bw, bh = band
+                image[by:by + bh, bx:bx + bw] = rendered.image[by:by + bh, bx:bx + bw]
+                if rendered.transmittance is not None:
+                    trans[by:by + bh, bx:bx + bw] = rendered.transmittance[by:by + bh, bx:bx + bw]
+                pixels = to_result(image, window, back, trans if rendered.transmittance is not None else None)
+                out.layers[0].passes["Combined"].rect.foreach_set(pixels)
+                self.update_result(out)
+                self.update_progress(shown[0] + (1.0 - shown[0]) * (n + 1) / len(bands))
+            if frame is not None:
+                self.update_stats("", stats_text(rendered, frame))
+                for line in frame.left_out + frame.notes + _notes(rendered):
+                    self.report({"WARNING"}, line)
+                if self.test_break():
+                    self.report({"INFO"}, "Volray: stopped; the bands rendered so far are kept")
         except VolrayError as exc:
             self.report({"ERROR"}, str(exc).splitlines()[0])
-            back = background(scene)
             if back is not None:
                 pixels = to_result(np.zeros((height, width, 4), np.float32), window, back)
-        out = self.begin_result(0, 0, x1 - x0, y1 - y0)
-        out.layers[0].passes["Combined"].rect.foreach_set(pixels)
+                out.layers[0].passes["Combined"].rect.foreach_set(pixels)
         self.end_result(out)
 
     # --------------------------------------------------------------- viewport
@@ -130,6 +185,26 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
             self.viewport = Viewport(self)
             self.viewport.update_scene(context, depsgraph)
         self.viewport.draw(self, context, depsgraph)
+
+
+def _bands(x: int, y: int, w: int, h: int, count: int) -> list[tuple[int, int, int, int]]:
+    """``count`` horizontal bands ``(x0, y0, w, h)`` (row 0 at the top) covering the rectangle."""
+    if w <= 0 or h <= 0:
+        return []
+    edges = [y + (h * i) // count for i in range(count + 1)]
+    return [(x, a, w, b - a) for a, b in itertools.pairwise(edges) if b > a]
+
+
+def _notes(rendered) -> list[str]:
+    """What the material translation folded, approximated or left out, once each."""
+    if rendered is None:
+        return []
+    out = []
+    for result in rendered.results:
+        for note in result.notes or []:
+            if not note.startswith("material model:") and note not in out:
+                out.append(note)
+    return out
 
 
 #: Blender panels that also show for Volray: output, dimensions, frame range, colour management,

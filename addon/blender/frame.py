@@ -1,9 +1,14 @@
-"""One frame of the scene as the core sees it: which volumes, where, with what transfer function.
+"""One frame of the scene as the core sees it: which volumes, where, shaded how, lit by what.
 
 The render engine (F12, animations) and the viewport both start here: the depsgraph's visible
 volume objects (Volray imports and Blender's own, instances and parenting included, the current
-frame's file of a sequence), each with its world matrix and its own transfer function, and the
-camera in world coordinates.  Meshes and every other kind of object are not rendered.
+frame's file of a sequence) and Mantaflow smoke and fire domains, each with its world matrix and
+its shading model (:mod:`.shading`): its material (read into the core's model, with the grids it
+names) or its transfer function; the scene's lights and world; the camera in world coordinates.
+Meshes that are not fluid domains, and every other kind of object, are not rendered.
+
+:func:`scene_sources` and :func:`frame_lighting` read bpy on the main thread into plain data;
+:func:`load` and :func:`render_frame` are bpy-free, so the viewport's worker thread runs them.
 """
 
 from __future__ import annotations
@@ -22,7 +27,12 @@ def _matrix(m) -> np.ndarray:
 
 @dataclass
 class Source:
-    """Where one volume of a frame comes from: plain data, safe to hand to another thread."""
+    """Where one volume of a frame comes from: plain data, safe to hand to another thread.
+
+    ``model`` is ``"TRANSFER"`` (``transfer`` says which function) or ``"MATERIAL"``: then
+    ``material`` is the core's :class:`~..core.look.material.VolumeMaterial`, ``grids`` the grids it
+    reads (name, width), and ``domain`` (a fluid domain) how its cache's grids sit in the object.
+    """
 
     path: str
     grid: str
@@ -30,23 +40,37 @@ class Source:
     world: np.ndarray
     name: str
     transfer: object  # a preset name, "auto", or a TransferFunction (a ramp, read on the main thread)
+    model: str = "TRANSFER"
+    reason: str = ""
+    material: object = None
+    grids: tuple = ()
+    domain: dict | None = None
 
     def key(self) -> tuple:
-        """Identity for change detection: same file, place and transfer function."""
+        """Identity for change detection: same file, place, shading."""
+        if self.model == "MATERIAL":
+            return (self.path, self.model, self.world.tobytes(), self.material.key(), self.grids,
+                    str(sorted((self.domain or {}).items())))
         tf = self.transfer if isinstance(self.transfer, str) else (self.transfer.points, self.transfer.space)
         return self.path, self.grid, self.index, self.world.tobytes(), str(tf)
 
 
 @dataclass
 class Frame:
-    """The volumes of one frame, and what was left out and why."""
+    """The volumes of one frame by model, the lights, and what was left out and why."""
 
     items: list[SceneItem] = field(default_factory=list)
     left_out: list[str] = field(default_factory=list)
+    material_items: list = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def names(self) -> list[str]:
-        return [item.name for item in self.items]
+        return [item.name for item in self.items] + [item.name for item in self.material_items]
+
+    @property
+    def empty(self) -> bool:
+        return not self.items and not self.material_items
 
 
 def engine_settings(props, width: int, height: int):
@@ -59,10 +83,14 @@ def engine_settings(props, width: int, height: int):
 
 
 def scene_sources(depsgraph) -> tuple[list[Source], list[str]]:
-    """The visible volume objects of ``depsgraph`` as :class:`Source` s, and those left out and why.
+    """The visible volume objects and fluid domains of ``depsgraph`` as :class:`Source` s, and those left
+    out and why.
 
-    Main thread only (it reads bpy); fast: no voxels are read here.
+    Main thread only (it reads bpy); fast: no voxels are read here (a material's grids are listed from
+    the file's metadata).
     """
+    from .fluid_domain import domain_source, is_domain
+    from .shading import shading_model
     from .transfer_ramp import object_transfer
     from .volume_objects import volume_file
 
@@ -70,21 +98,47 @@ def scene_sources(depsgraph) -> tuple[list[Source], list[str]]:
     sources, left_out = [], []
     for instance in depsgraph.object_instances:
         obj = instance.object
-        if obj.type != "VOLUME":
-            continue
         original = obj.original
+        name = original.name if not instance.is_instance else f"{original.name} (instance)"
         try:
+            if obj.type == "MESH" and is_domain(original):
+                sources.append(Source(world=_matrix(instance.matrix_world), name=name,
+                                      **domain_source(original, depsgraph)))
+                continue
+            if obj.type != "VOLUME":
+                continue
             path, grid, index = volume_file(original, depsgraph)
-            name = original.name if not instance.is_instance else f"{original.name} (instance)"
-            sources.append(Source(path, grid, index, _matrix(instance.matrix_world), name,
-                                  object_transfer(original, scene.volray)))
+            model, reason = shading_model(original)
+            source = Source(path, grid, index, _matrix(instance.matrix_world), name,
+                            object_transfer(original, scene.volray), model=model, reason=reason)
+            if model == "MATERIAL":
+                _material_source(source, original)
+            sources.append(source)
         except VolrayError as exc:
             left_out.append(f"{original.name}: {exc}")
     return sources, left_out
 
 
+def _material_source(source: Source, obj) -> None:
+    """Fill a source's material, from the object's material and the grids its file holds."""
+    from .material_nodes import translate
+    from .shading import file_grids, object_material
+
+    kinds = file_grids(source.path)
+    names = set(kinds)
+    data = obj.data
+    render = getattr(data, "render", None)
+    space = getattr(render, "space", "OBJECT") if render is not None else "OBJECT"
+    material = translate(object_material(obj), names, space)
+    source.material = material
+    source.grids = tuple(sorted((g, 3 if kinds.get(g, "").startswith("vec3") else 1) for g in material.grids
+                                if g in names))
+    clipping = float(getattr(render, "clipping", 0.0)) if render is not None else 0.0
+    source.domain = {"clipping": clipping} if clipping > 0 else None
+
+
 def load(sources: list[Source], cache, left_out: list[str] | None = None) -> Frame:
-    """The frame's volumes from their sources: voxels (through ``cache``), transforms and transfer functions.
+    """The frame's volumes from their sources: voxels (through ``cache``), transforms, shading.
 
     bpy-free, so the viewport's worker thread can read files.  A volume that cannot be read, or whose
     transform is not a similarity, is left out with the reason.
@@ -94,6 +148,9 @@ def load(sources: list[Source], cache, left_out: list[str] | None = None) -> Fra
     frame = Frame(left_out=list(left_out or []))
     for source in sources:
         try:
+            if source.model == "MATERIAL":
+                frame.material_items.append(material_item(source, cache))
+                continue
             volume = cache.load(source.path, source.grid, source.index)
             spec = source.transfer
             tf = spec if isinstance(spec, TransferFunction) else (preset_for(volume) if spec == "auto"
@@ -102,6 +159,54 @@ def load(sources: list[Source], cache, left_out: list[str] | None = None) -> Fra
         except VolrayError as exc:
             frame.left_out.append(f"{source.name}: {exc}")
     return frame
+
+
+def material_item(source: Source, cache):
+    """The core's :class:`~..core.render.material_scene.MaterialItem` of a material source: its grids
+    read (a vector grid as three), placed as the source says."""
+    from ..core.render import MaterialItem
+    from ..core.volumes import GridStack, vector_channels
+    from .fluid_domain import place_grids
+
+    grids, vectors = {}, []
+    for name, width in source.grids:
+        if width == 3:
+            for channel, part in zip(vector_channels(name), cache.load_vector(source.path, name)):
+                grids[channel] = part
+            vectors.append(name)
+        else:
+            grids[name] = cache.load(source.path, name, -1)
+    if not grids:  # a material that reads no grid still fills the volume's own box
+        grids[source.grid] = cache.load(source.path, source.grid, source.index)
+    domain = source.domain or {}
+    if domain.get("clipping"):
+        grids = {name: _clipped(volume, domain["clipping"]) for name, volume in grids.items()}
+    if domain.get("placement"):
+        grids = place_grids(grids, domain["placement"])
+    stack = GridStack(grids, tuple(vectors), primary=source.grid, name=source.name)
+    return MaterialItem(stack, source.material, np.linalg.inv(source.world), source.name)
+
+
+def _clipped(volume, clipping: float):
+    """A grid with its values at or below ``clipping`` made 0: the volume's *Clipping*, as Cycles
+    deactivates those voxels."""
+    if volume.layout == "sparse":
+        from dataclasses import replace
+
+        atlas = np.where(volume.atlas > clipping, volume.atlas, 0).astype(volume.atlas.dtype)
+        constants = np.where(volume.constants > clipping, volume.constants, 0).astype(volume.constants.dtype)
+        return replace(volume, atlas=atlas, constants=constants, value_range=None)
+    from ..core.volumes import Volume
+
+    data = np.where(volume.data > clipping, volume.data, 0).astype(volume.data.dtype)
+    return Volume(data, volume.spacing, volume.origin, name=volume.name, info=volume.info)
+
+
+def frame_lighting(depsgraph):
+    """The frame's lights and world (main thread): :func:`~.lights.scene_lighting`."""
+    from .lights import scene_lighting
+
+    return scene_lighting(depsgraph)
 
 
 def scene_volumes(depsgraph) -> Frame:
@@ -135,25 +240,103 @@ def border(render, width: int, height: int) -> tuple[int, int, int, int] | None:
 
 
 def background(scene) -> np.ndarray | None:
-    """The colour behind the volumes (linear RGB): the world's, unless *Film > Transparent* is on."""
+    """The colour behind the volumes (linear RGB): the world's (its Background node's radiance, else
+    ``World.color``), unless *Film > Transparent* is on."""
+    from .lights import world_of
+
     if scene.render.film_transparent:
         return None
-    world = scene.world
-    return np.array(world.color[:3], dtype=np.float32) if world is not None else np.zeros(3, np.float32)
+    world, _notes = world_of(scene)
+    return np.array(world.radiance, dtype=np.float32)
 
 
-def to_result(image: np.ndarray, window: tuple[int, int, int, int] | None, back: np.ndarray | None) -> np.ndarray:
+def to_result(image: np.ndarray, window: tuple[int, int, int, int] | None, back: np.ndarray | None,
+              transmittance: np.ndarray | None = None) -> np.ndarray:
     """A core image (row 0 at the top, premultiplied) as Combined pass pixels: bottom row first, flat.
 
     ``window``: the border ``(x0, y0, x1, y1)`` (y up) to cut out; ``back``: a colour to put behind
-    (alpha becomes 1), or None for a transparent film.
+    (alpha becomes 1), or None for a transparent film; ``transmittance``: ``(H, W, 3)``, what the
+    material model's volumes let through per colour (else ``1 - alpha``, grey).
     """
     height = image.shape[0]
     if window is not None:
         x0, y0, x1, y1 = window
         image = image[height - y1:height - y0, x0:x1]
+        if transmittance is not None:
+            transmittance = transmittance[height - y1:height - y0, x0:x1]
     out = image[::-1].astype(np.float32, copy=True)
     if back is not None:
-        out[..., :3] += (1.0 - out[..., 3:4]) * back
+        if transmittance is not None:
+            out[..., :3] += transmittance[::-1] * back
+        else:
+            out[..., :3] += (1.0 - out[..., 3:4]) * back
         out[..., 3] = 1.0
     return np.ascontiguousarray(out).reshape(-1)
+
+
+@dataclass
+class Rendered:
+    """A frame's image from both models: premultiplied RGBA, the colour transmittance, the results."""
+
+    image: np.ndarray
+    transmittance: np.ndarray | None
+    results: list
+    text: str
+
+
+def render_frame(renderer, frame: Frame, lighting, camera, settings, variant: str, window=None, progress=None,
+                 stop=None) -> Rendered | None:
+    """Render a loaded frame (bpy-free): the transfer-function volumes as before (one with ``variant``,
+    several jointly), the material volumes with the lights and the world (one with ``variant``, several
+    jointly); a frame with both composites the nearer model's image over the other's (by the distance
+    of the volumes' centres from the eye: they are not marched jointly, and the results say so).
+    ``None`` when ``stop()`` cancelled it."""
+    from ..core.render import render_material, render_scene
+
+    results, layers, parts = [], [], []
+    if frame.material_items:
+        result = render_material(renderer, frame.material_items, lighting, camera, settings, variant,
+                                 window=window, progress=progress, stop=stop)
+        if result is None:
+            return None
+        results.append(result)
+        layers.append((_distance(frame.material_items, camera, settings), result.image, result.transmittance))
+        parts.append(_text(result, [i.name for i in frame.material_items], "material"))
+    if frame.items:
+        if stop is not None and stop():
+            return None
+        if len(frame.items) == 1:
+            item = frame.items[0]
+            result = renderer.render(item.volume, item.tf, item.local_camera(camera), settings, variant, window=window)
+        else:
+            result = render_scene(renderer, frame.items, camera, settings, window=window)
+        results.append(result)
+        layers.append((_distance(frame.items, camera, settings), result.image, None))
+        parts.append(_text(result, [i.name for i in frame.items], "transfer function"))
+    layers.sort(key=lambda layer: layer[0])
+    image, trans = layers[0][1], layers[0][2]
+    if len(layers) > 1:  # the nearer over the farther, per colour
+        front_t = trans if trans is not None else np.repeat(1.0 - image[..., 3:4], 3, axis=2)
+        back_image, back_t = layers[1][1], layers[1][2]
+        back_t = back_t if back_t is not None else np.repeat(1.0 - back_image[..., 3:4], 3, axis=2)
+        rgb = image[..., :3] + front_t * back_image[..., :3]
+        trans = front_t * back_t
+        image = np.concatenate([rgb, 1.0 - trans.mean(axis=2, keepdims=True)], axis=2).astype(np.float32)
+        parts.append("the two models composited by distance, not marched jointly")
+    return Rendered(image, trans, results, "; ".join(parts))
+
+
+def _distance(items, camera, settings) -> float:
+    eye = np.asarray(camera.basis(max(1, settings.width), max(1, settings.height)).eye, dtype=np.float64)
+    centres = []
+    for item in items:
+        grids = item.volume if hasattr(item, "volume") else next(iter(item.grids.grids.values()))
+        local = np.append(grids.center, 1.0)
+        centres.append((np.linalg.inv(item.world_to_local) @ local)[:3])
+    return float(min(np.linalg.norm(c - eye) for c in centres))
+
+
+def _text(result, names: list[str], model: str) -> str:
+    what = names[0] if len(names) == 1 else f"{len(names)} volumes jointly"
+    variant = (result.auto or {}).get("variant", result.variant)
+    return f"{what} ({model}), {variant} on the {result.layout} layout, kernel {result.kernel_s * 1e3:.0f} ms"

@@ -296,9 +296,10 @@ class VOLRAY_PT_engine_film(VolrayEnginePanel, bpy.types.Panel):
 
 
 class VOLRAY_PT_volume_transfer(bpy.types.Panel):
-    """A volume object's own transfer function (Properties editor > Object Data)."""
+    """A volume object's shading in Volray: the model and why, then its material's translation or its
+    own transfer function (Properties editor > Object Data)."""
 
-    bl_label = "Volray Transfer Function"
+    bl_label = "Volray"
     bl_idname = "VOLRAY_PT_volume_transfer"
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
@@ -310,13 +311,62 @@ class VOLRAY_PT_volume_transfer(bpy.types.Panel):
         return obj is not None and obj.type == "VOLUME"
 
     def draw(self, context):
+        from .shading import shading_model
+
         layout = self.layout
-        own = context.object.volray
+        obj = context.object
+        own = obj.volray
+        model, reason = shading_model(obj)
+        layout.prop(own, "shading")
+        box = layout.box()
+        box.label(text=f"Renders with its {'material' if model == 'MATERIAL' else 'transfer function'}",
+                  icon="MATERIAL" if model == "MATERIAL" else "COLOR")
+        for line in _wrap(reason, 44):
+            box.label(text=line)
+        if model == "MATERIAL":
+            draw_material_notes(layout, obj)
+            return
         layout.prop(own, "transfer", text="")
         if own.transfer == "SCENE":
             layout.label(text=f"Scene default: {context.scene.volray.transfer}", icon="SCENE_DATA")
             return
         draw_ramp(layout, own, "OBJECT")
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    """Words of ``text`` in lines of at most ``width`` characters (labels do not wrap)."""
+    lines, line = [], ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > width:
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}".strip()
+    return lines + ([line] if line else [])
+
+
+def draw_material_notes(layout, obj) -> None:
+    """What the material's translation reads and what it could not follow."""
+    from .material_nodes import translate
+    from .shading import file_grids, object_material
+    from .volume_objects import volume_file
+
+    try:
+        path, _grid, _index = volume_file(obj)
+        names = set(file_grids(path))
+        material = translate(object_material(obj), names)
+    except Exception as exc:  # noqa: BLE001 - drawn, not raised: the render reports it again
+        layout.label(text=str(exc).splitlines()[0][:60], icon="ERROR")
+        return
+    col = layout.column(align=True)
+    col.label(text=f"Grids: {', '.join(sorted(material.grids)) or 'none'}", icon="VOLUME_DATA")
+    if material.scatters:
+        col.label(text=f"Scatters, anisotropy {material.anisotropy:.2f}")
+    if material.emits:
+        col.label(text="Emits light")
+    for note in material.notes:
+        for line in _wrap(note, 48):
+            col.label(text=line, icon="INFO" if line == _wrap(note, 48)[0] else "BLANK1")
 
 
 CLASSES = (VOLRAY_PT_viewport, VOLRAY_PT_transfer, VOLRAY_PT_render_settings, VOLRAY_PT_evic_options,

@@ -190,9 +190,20 @@ class VolrayResults(bpy.types.PropertyGroup):
     json: StringProperty(name="JSON", description="The full results object, as the render script writes it")
 
 
-class VolrayObjectSettings(bpy.types.PropertyGroup):
-    """A volume object's own transfer function (Properties editor > Object Data > Volray)."""
+#: How a volume object is shaded: chosen from its material, or fixed here.
+SHADING_ITEMS = [
+    ("AUTO", "Automatic", ("The material model when the object's material has a volume shader Volray reads in its "
+                          "Volume output, else the transfer function")),
+    ("MATERIAL", "Material", "The object's material, lit by the scene's lights and world, as Cycles renders it"),
+    ("TRANSFER", "Transfer Function", "A colour and opacity ramp with gradient lighting (the scientific view)"),
+]
 
+
+class VolrayObjectSettings(bpy.types.PropertyGroup):
+    """A volume object's shading model and own transfer function (Properties editor > Object Data > Volray)."""
+
+    shading: EnumProperty(name="Shading", items=SHADING_ITEMS, default="AUTO",
+                          description="How Volray shades this volume: its material, or a transfer function")
     transfer: EnumProperty(name="Transfer Function", items=OBJECT_TRANSFER_ITEMS, default="SCENE",
                            description="This volume's transfer function: the scene's, a preset, or its own ramp")
     ramp: PointerProperty(type=bpy.types.Texture, name="Colour Ramp",

@@ -46,6 +46,8 @@ class Job:
     width: int
     height: int
     device: str | None
+    lighting: object = None  # the material model's lights and world (core Lighting), read on the main thread
+    back: object = None  # the world's colour behind material volumes, None with a transparent film
 
 
 @dataclass
@@ -65,20 +67,25 @@ def coarse_size(width: int, height: int) -> tuple[int, int]:
 
 
 def render_job(renderer, cache, job: Job, level: str):
-    """Render one level of ``job`` (worker thread, no bpy): ``(RenderResult or None, Frame)``."""
-    from ..core.render import render_scene
-    from .frame import load
+    """Render one level of ``job`` (worker thread, no bpy): ``(Rendered or None, Frame)``.
+
+    Material volumes are shown over the world's colour (what F12 renders), transfer-function volumes
+    over the viewport's own background, as before."""
+    from .frame import load, render_frame
 
     width, height = (job.width, job.height) if level == "refined" else coarse_size(job.width, job.height)
     settings = job.settings.with_(width=width, height=height,
                                   step=job.settings.step * (1.0 if level == "refined" else COARSE_STEP))
     frame = load(job.sources, cache, job.left_out)
-    if not frame.items:
+    if frame.empty:
         return None, frame
-    if len(frame.items) == 1:
-        item = frame.items[0]
-        return renderer.render(item.volume, item.tf, item.local_camera(job.camera), settings, job.variant), frame
-    return render_scene(renderer, frame.items, job.camera, settings), frame
+    rendered = render_frame(renderer, frame, job.lighting, job.camera, settings, job.variant)
+    if rendered is not None and rendered.transmittance is not None and job.back is not None:
+        image = rendered.image.copy()
+        image[..., :3] += rendered.transmittance * np.asarray(job.back, np.float32)
+        image[..., 3] = 1.0
+        rendered.image = image
+    return rendered, frame
 
 
 class Viewport:
@@ -104,12 +111,18 @@ class Viewport:
     # ------------------------------------------------------------ main thread
     def update_scene(self, context, depsgraph) -> None:
         """Snapshot the scene (``view_update``); a change restarts the progression at the coarse frame."""
-        from .frame import scene_sources
+        from .frame import background, frame_lighting, scene_sources
 
         sources, left_out = scene_sources(depsgraph)
-        key = (tuple(s.key() for s in sources), tuple(left_out), self._settings_key(depsgraph.scene))
+        lighting = back = None
+        if any(s.model == "MATERIAL" for s in sources):
+            lighting, notes = frame_lighting(depsgraph)
+            left_out = left_out + notes
+            back = background(depsgraph.scene)
+        key = (tuple(s.key() for s in sources), tuple(left_out), self._settings_key(depsgraph.scene),
+               repr(lighting), None if back is None else tuple(back))
         if self._scene is None or self._scene[2] != key:
-            self._scene = (sources, left_out, key)
+            self._scene = (sources, left_out, key, lighting, back)
             self._view_key = None  # post a new job at the next draw
 
     @staticmethod
@@ -138,13 +151,13 @@ class Viewport:
         from .frame import engine_settings
         from .ops.common import device_spec
 
-        sources, left_out, _key = self._scene
+        sources, left_out, _key, lighting, back = self._scene
         props = scene.volray
         with self._cond:
             self._generation += 1
             self._job = Job(self._generation, sources, left_out, engine_settings(props, width, height),
                             props.engine_variant, viewport_camera(r3d), width, height,
-                            device_spec(context, props))
+                            device_spec(context, props), lighting, back)
             self._cond.notify()
 
     def _draw_frame(self, engine, scene, published: Published, width: int, height: int) -> None:
@@ -214,9 +227,11 @@ class Viewport:
             text = f"Volray: {error}" if error else "Volray: no volume to render"
         else:
             image = np.clip(result.image[::-1], 0.0, HALF_MAX)  # bottom row first, as textures are
-            variant = (result.auto or {}).get("variant", result.variant)
+            first = result.results[0]
+            variant = (first.auto or {}).get("variant", first.variant)
+            count = len(frame.names) if frame is not None else 1
             text = (f"Volray {level}: {image.shape[1]}x{image.shape[0]} {variant}, {seconds * 1e3:.0f} ms"
-                    + (f" ({len(frame.items)} volumes)" if frame is not None and len(frame.items) > 1 else ""))
+                    + (f" ({count} volumes)" if count > 1 else ""))
         with self._cond:
             if job.generation != self._generation and self._published is not None:
                 return  # stale: a newer view is already being rendered

@@ -102,12 +102,18 @@ def is_volray_volume(obj) -> bool:
 
 
 def active_grid_name(data) -> str:
-    """The name of the volume datablock's active grid ("density" when none is loaded)."""
+    """The name of the volume datablock's active grid ("density" when none is loaded); a vector grid
+    (a colour) is no transfer function's input, so then "density", else the first scalar grid."""
     grids = data.grids
     if not grids.is_loaded:
         grids.load()
     if 0 <= grids.active_index < len(grids):
-        return grids[grids.active_index].name
+        active = grids[grids.active_index]
+        if not str(getattr(active, "data_type", "FLOAT")).startswith("VECTOR"):
+            return active.name
+        scalars = [g.name for g in grids if not str(getattr(g, "data_type", "FLOAT")).startswith("VECTOR")]
+        if scalars:
+            return "density" if "density" in scalars else scalars[0]
     return "density"
 
 

@@ -44,8 +44,12 @@ class ProgramCache:
         self._lock = threading.Lock()
         self.builds = 0  # how many programs were compiled (tests assert reuse)
 
-    def get(self, context, source_name: str, defines: dict[str, object], kernel_name: str = "render") -> BuiltKernel:
+    def get(self, context, source_name: str, defines: dict[str, object], kernel_name: str = "render",
+            prelude: str = "") -> BuiltKernel:
         """The kernel ``kernel_name`` of ``kernels/<source_name>`` built with ``defines``.
+
+        ``prelude`` is source put before the file's own: generated code (the material model's
+        ``MATERIAL_EVAL``); it is part of the cache key, and the build options say its hash.
 
         Raises
         ------
@@ -55,22 +59,25 @@ class ProgramCache:
         # No -cl-fast-relaxed-math: it implies finite-math-only, and the kernels
         # rely on isnan() to keep NaN voxels transparent.
         options = tuple(f"-D{k}={v}" for k, v in sorted(defines.items())) + ("-I", str(KERNEL_DIR))
-        key = (id(context), source_name, options, kernel_name)
+        key = (id(context), source_name, options, kernel_name, prelude)
         with self._lock:
             cached = self._built.get(key)
             if cached is not None:
                 return cached
-            built = self._build(context, source_name, options, kernel_name)
+            built = self._build(context, source_name, options, kernel_name, prelude)
             self._built[key] = built
             return built
 
-    def _build(self, context, source_name: str, options: tuple[str, ...], kernel_name: str) -> BuiltKernel:
+    def _build(self, context, source_name: str, options: tuple[str, ...], kernel_name: str,
+               prelude: str = "") -> BuiltKernel:
         cl = import_pyopencl()
         path = KERNEL_DIR / source_name
         try:
             source = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise KernelBuildError(f"kernel source {path} is missing ({exc.strerror}); reinstall the extension") from None
+        if prelude:
+            source = prelude + "\n#line 1\n" + source
         program = cl.Program(context, source)
         try:
             program.build(options=list(options))

@@ -9,14 +9,20 @@
 ``scene_renderer``  :func:`render_scene`: a scene on the device (the render engine's kernel)
 ``reference``       the independent float64 renderer every variant is measured against
 ``pool``            the session's renderers, one per device
+``lighting``        Blender's lights and world as the material model sees them, in Cycles' units
+``material_scene``  :func:`render_material`: the material model on the device, with shadow volumes
+``material_reference``  the float64 reference of the material model
 """
 
 from .camera import Camera, ViewCamera
+from .lighting import Light, Lighting, World
+from .material_scene import MaterialItem, render_material
 from .pool import parallel_renderer, release_all
 from .renderer import Renderer
 from .scene import SceneItem, similarity_scale
 from .scene_renderer import render_scene
 from .settings import CHOICES, LAYOUTS, RenderSettings
 
-__all__ = ["CHOICES", "LAYOUTS", "Camera", "RenderSettings", "Renderer", "SceneItem", "ViewCamera",
-           "parallel_renderer", "release_all", "render_scene", "similarity_scale"]
+__all__ = ["CHOICES", "LAYOUTS", "Camera", "Light", "Lighting", "MaterialItem", "RenderSettings", "Renderer",
+           "SceneItem", "ViewCamera", "World", "parallel_renderer", "release_all", "render_material", "render_scene",
+           "similarity_scale"]

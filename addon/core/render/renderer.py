@@ -115,6 +115,8 @@ class RenderResult:
     notes: list[str] = field(default_factory=list)
     auto: dict | None = None  # AUTO's choice, measurements and reasons
     layout: str = "dense"  # the device layout that rendered: "dense" or "sparse"
+    transmittance: np.ndarray | None = None  # the material model: (H, W, 3) what the world behind is seen through
+    material: dict | None = None  # the material model: materials, lights, shadow volumes, the generated code
 
 
 def default_local_size(device) -> tuple[int, int] | None:

@@ -140,7 +140,7 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
         kernel_s = 0.0
         if rw and rh:
             built.kernel.set_args(b["atlas"], b["index"], b["lut"], params_buf, np.int32(len(items)), b["visible"],
-                                  out_buf, count_buf)
+                                  out_buf, count_buf, renderer._no_gradient)  # no shadow volumes: not the material model
             global_size = (rw, rh)
             if renderer.local_size is not None:
                 lx, ly = renderer.local_size

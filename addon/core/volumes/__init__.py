@@ -8,12 +8,16 @@
 ``voxel_cache``  the session's voxels of ``.vdb`` files, by path and grid, within a memory budget
 ``phantoms``     generated volumes with known structure (shells, slabs, Marschner-Lobb, samples)
 ``importing``    an import's plan: read, check, and write the ``.vdb`` Blender opens
+``grids``        several grids of one volume (density, colour, flame, temperature) on the device's terms
 """
 
+from .grids import GridStack, vector_channels
 from .importing import ImportPlan, prepare_import
 from .readers import read_volume
 from .sparse import SparseVolume
+from .vdb_io import list_vdb_grids
 from .volume import Volume
 from .voxel_cache import VoxelCache
 
-__all__ = ["ImportPlan", "SparseVolume", "Volume", "VoxelCache", "prepare_import", "read_volume"]
+__all__ = ["GridStack", "ImportPlan", "SparseVolume", "Volume", "VoxelCache", "list_vdb_grids", "prepare_import",
+           "read_volume", "vector_channels"]

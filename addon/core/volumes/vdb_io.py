@@ -283,6 +283,38 @@ def read_vdb(
     return make_volume(data, path, "vdb", info, spacing=spacing, origin=origin, name=name or file_stem(path))
 
 
+@guarded
+def read_vdb_vector(path: str, grid: str, name: str | None = None) -> tuple[Volume, Volume, Volume]:
+    """A vector grid (``vec3s``, ``vec3d``: a colour) of a ``.vdb`` file as three dense scalar volumes, x, y, z,
+    over its active box: what the material model reads as one colour grid.  Refused with one line when
+    the grid is not a vector grid or its box is too sparse to make dense.
+    """
+    path = check_file(path, ".vdb file")
+    entries = list_vdb_grids(path)
+    entry, _notes = choose_grid(path, entries, grid, None)
+    if not entry["type"].startswith("vec3"):
+        raise ReaderError(f"grid '{entry['name']}' of {path} is a {entry['type']} grid, not a vector grid")
+    found = _load(path, entry, entries)
+    spacing, origin_of, _note = _geometry(path, found.transform)
+    label = f"grid '{entry['name']}' of {path}"
+    active, lo, hi, dims = _active_box(found, label)
+    check_voxels(dims[::-1], f"the active box of {label}")
+    box = dims[0] * dims[1] * dims[2]
+    if box > _SPARSE_BOX and box > _SPARSE_RATIO * active:
+        raise ReaderError(f"{label} has {active} active voxels spread over a box of {box} ({dims}); too sparse to "
+                          "make dense: crop it to the region of interest first")
+    dense = np.empty(tuple(dims) + (3,), dtype=np.float32)  # (x, y, z, 3)
+    try:
+        found.copyToArray(dense, ijk=lo)
+    except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+        raise ReaderError(f"could not read {label} ({describe(exc)})") from None
+    origin = origin_of(lo)
+    info = {**_grid_info(entry, entries, found, lo, hi, active), "vector": True}
+    return tuple(make_volume(np.ascontiguousarray(dense[..., c].transpose(2, 1, 0)), path, "vdb",
+                             {**info, "component": "xyz"[c]}, spacing=spacing, origin=origin,
+                             name=f"{name or entry['name']}.{'xyz'[c]}") for c in range(3))
+
+
 def _load(path: str, entry: dict, entries: list[dict]):
     """Read the chosen grid's tree: by name when the name is unique, else all grids by position."""
     vdb = openvdb_module()
@@ -605,6 +637,50 @@ def write_vdb(volume: Volume | SparseVolume, path: str, metadata: dict | None = 
     finally:
         if os.path.exists(temp):
             os.remove(temp)
+
+
+def write_grids(path: str, grids: dict, vectors: dict | None = None, voxel_size=None, origin=None,
+                half: bool = False) -> None:
+    """Write several named fog grids (and vector grids) to one ``.vdb``, as other programs write smoke and
+    fire (``density``, ``flame``, ``temperature``, a ``color`` vector grid) or as Mantaflow writes its cache.
+
+    ``grids`` maps a name to a ``(z, y, x)`` array (or a :class:`Volume`, whose spacing and origin then
+    apply); ``vectors`` a name to a ``(z, y, x, 3)`` array.  ``voxel_size`` (a number or three) and
+    ``origin`` (the world position of voxel (0, 0, 0)) place arrays; ``half`` stores floats as half
+    precision (Mantaflow's default).  Zero voxels stay inactive.
+    """
+    vdb = openvdb_module()
+    path = os.fspath(path)
+    out = []
+    for name, value in grids.items():
+        volume = value if isinstance(value, Volume) else Volume(np.asarray(value, dtype=np.float32),
+                                                              spacing=_triple(voxel_size), origin=_triple(origin, 0.0))
+        grid, _bad, _dtype = _dense_grid(vdb, volume)
+        grid.name = name
+        grid.gridClass = vdb.GridClass.FOG_VOLUME
+        grid.saveFloatAsHalf = bool(half)
+        grid.transform = _transform(vdb, volume.spacing, volume.origin)
+        out.append(grid)
+    for name, value in (vectors or {}).items():
+        xyz = np.ascontiguousarray(np.asarray(value, dtype=np.float32).transpose(2, 1, 0, 3))
+        grid = vdb.Vec3SGrid()
+        grid.copyFromArray(xyz, tolerance=(0.0, 0.0, 0.0))
+        grid.name = name
+        grid.saveFloatAsHalf = bool(half)
+        grid.transform = _transform(vdb, _triple(voxel_size), _triple(origin, 0.0))
+        out.append(grid)
+    try:
+        vdb.write(path, out)
+    except Exception as exc:  # noqa: BLE001 - a library failure becomes one ReaderError
+        raise ReaderError(f"could not write {path} ({describe(exc)})") from None
+
+
+def _triple(value, default: float = 1.0) -> tuple[float, float, float]:
+    if value is None:
+        return (default,) * 3
+    if np.ndim(value) == 0:
+        return (float(value),) * 3
+    return tuple(float(v) for v in value)
 
 
 def value_iteration_rate(path: str, limit: int = 200_000) -> dict:

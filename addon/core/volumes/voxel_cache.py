@@ -17,7 +17,17 @@ from ..errors import VolrayError
 
 def nbytes(volume) -> int:
     """Host memory a volume's voxels take."""
-    return int(volume.nbytes if volume.layout == "sparse" else volume.data.nbytes)
+    return int(volume.nbytes if volume.layout in ("sparse", "components") else volume.data.nbytes)
+
+
+class _Components:
+    """A vector grid's three component volumes, kept as one entry of the cache."""
+
+    layout = "components"
+
+    def __init__(self, parts) -> None:
+        self.parts = tuple(parts)
+        self.nbytes = sum(int(p.data.nbytes) for p in self.parts)
 
 
 class VoxelCache:
@@ -61,6 +71,21 @@ class VoxelCache:
                 self.reads += 1
             self.put(key, volume)
         return volume
+
+    def load_vector(self, path: str, grid: str) -> tuple:
+        """The three component volumes of the vector grid ``grid`` of ``path``, read once."""
+        key = (str(path), str(grid), "vector")
+        found = self.get(key)
+        if found is None:
+            from .vdb_io import read_vdb_vector
+
+            if not Path(path).exists():
+                raise VolrayError(f"the volume file {path} is missing: re-import the volume")
+            found = _Components(read_vdb_vector(path, grid))
+            with self._lock:
+                self.reads += 1
+            self.put(key, found)
+        return found.parts
 
     def bytes(self) -> int:
         """Memory held now."""
