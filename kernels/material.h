@@ -15,7 +15,7 @@
  * emission is still composited.  The host's tables (addon/core/render/material_scene.py):
  *   lut       the material table M: per volume a block at P->lead.w (its lights in its own frame, the
  *             world, the space factor, the channel stride, the ambient and shadow volumes' places);
- *   grad      the shadow and ambient volumes, float4 (r, g, b transmittance) each;
+ *   grad      the shadow and ambient volumes, float4 (r, g, b optical depth) each;
  *   vol       the channels, channel-major: channel c of a value at index i is vol[c * stride + i].
  */
 #ifndef MATERIAL_H
@@ -35,7 +35,7 @@
  *   [1] floats: world radiance r, g, b; anisotropy g
  *   [2] floats: space factor (coefficients per local unit), world units per local unit, 1 / shadow cell
  *               along x, along y (the shadow volumes' grid points sit every cell index voxels)
- *   [3] ints:   ambient volume points x, y, z; unused
+ *   [3] ints:   ambient volume points x, y, z; the glow volume's offset (-1: none; the same points)
  *   [4] floats: 1 / shadow cell along z, 1 / ambient cell x, y, z
  *   then 5 per light:
  *   [0] floats: position (local; a sun: towards it), kind (0 sun, 1 point, 2 spot, 3 area)
@@ -269,9 +269,9 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
 }
 
 /* Trilinear read of a float4 volume of points (nx, ny, nz) at grid coordinates, clamped: a shadow's or
- * the world's transmittance, per colour. */
+ * the world's optical depth, per colour, turned into its transmittance. */
 VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
-                        vf *r, vf *g, vf *b)
+                        vf *r, vf *g, vf *b, int depth)
 {
     qx = vmin(vmax(qx, F0), (vf)(nx - 1));
     qy = vmin(vmax(qy, F0), (vf)(ny - 1));
@@ -297,6 +297,7 @@ VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf 
 #define VOL_G(l) out[l].y
 #define VOL_B(l) out[l].z
     *r = LANE_VECTOR(vf, VOL_R); *g = LANE_VECTOR(vf, VOL_G); *b = LANE_VECTOR(vf, VOL_B);
+    if (depth) { *r = exp(-*r); *g = exp(-*g); *b = exp(-*b); }
 #undef VOL_R
 #undef VOL_G
 #undef VOL_B
@@ -351,16 +352,23 @@ VR_INLINE Weight shade_material(Grid *G, const Params *P, __global const float4 
         int4 shadow = (int4)(as_int(L[4].x), as_int(L[4].y), as_int(L[4].z), as_int(L[4].w));
         if (shadow.x >= 0)
             m_volume(grids + shadow.x, shadow.y, shadow.z, shadow.w, x * frame.z, y * frame.w, z * cells.x,
-                     &sr, &sg, &sb);
+                     &sr, &sg, &sb, 1);
         vf ph = m_phase(tx * rx + ty * ry + tz * rz, g) * scale;
         lr += power.x * sr * ph; lg += power.y * sg * ph; lb += power.z * sb * ph;
     }
+    float4 dims = M[3];
     if (ambient >= 0) {
-        float4 dims = M[3];
         vf ar, ag, ab;
         m_volume(grids + ambient, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
-                 z * cells.w, &ar, &ag, &ab);
+                 z * cells.w, &ar, &ag, &ab, 1);
         lr += world.x * ar; lg += world.y * ag; lb += world.z * ab;
+    }
+    int glow = as_int(dims.w);
+    if (glow >= 0) {   /* the volumes' own light, scattered once (isotropically: its mean over directions) */
+        vf er, eg, eb;
+        m_volume(grids + glow, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
+                 z * cells.w, &er, &eg, &eb, 0);
+        lr += er; lg += eg; lb += eb;
     }
     Weight w = {c.sr * lr, c.sg * lg, c.sb * lb, F0};
     return w;

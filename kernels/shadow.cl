@@ -1,7 +1,8 @@
 /* SHADOW: the material model's transmittance volumes (docs/model.md, "Shadows and the world").
  *
  * One work-item per point of a coarse grid over the target volume's box (points every `cell` index
- * voxels, corners included): the transmittance, per colour, from the point towards a light through
+ * voxels, corners included): the transmittance, per colour (stored as its optical depth), from the
+ * point towards a light through
  * every volume of the scene, each marched in its own frame at its own step, its invisible bricks
  * jumped; or, for the world (kind -1), the mean transmittance out of the scene along the 14 directions
  * of addon/core/render/lighting.py's AMBIENT_DIRECTIONS.  The camera's kernels read these volumes
@@ -9,7 +10,9 @@
  * an orbit of the view reuses them.
  *
  * light: xyz towards a sun (world, unit) or a light's position (world); w: kind (0 sun, 1 point,
- * 2 spot, 3 area; -1 the world).  frames: per volume its world-to-local rows, then local-to-world's.
+ * 2 spot, 3 area; -1 the world; -2 the volumes' glow: the emitted radiance arriving at the point,
+ * averaged over the same 14 directions, stored as it is).  frames: per volume its world-to-local rows,
+ * then local-to-world's.
  */
 #define LANES 1
 #include "lanes.h"
@@ -91,6 +94,44 @@ VR_INLINE float3 march(Grid *G, const Params *P, __global const float4 *lut, __g
     return depth;
 }
 
+/* The emitted radiance, per colour, reaching pw from direction dw through one volume: the camera's
+ * compositing of emission and extinction, without scattering (one scattering of emission is what the
+ * camera's shading adds with it). */
+VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __global const uchar *visible,
+                      __global const float4 *w2l, float3 pw, float3 dw)
+{
+    float3 o = affine(w2l, pw);
+    float3 d = linear3(w2l, dw);
+    d /= length(d);
+    float tnear = 0.0f, tfar = INFINITY;
+    int hit = slab(o.x, d.x, P->box_min.x, P->box_max.x, &tnear, &tfar)
+            & slab(o.y, d.y, P->box_min.y, P->box_max.y, &tnear, &tfar)
+            & slab(o.z, d.z, P->box_min.z, P->box_max.z, &tnear, &tfar);
+    float3 light = (float3)(0.0f), depth = (float3)(0.0f);
+    if (!hit || !(tfar > tnear)) return light;
+    float dt = P->origin.w;
+    int n = VR_MIN((int)ceil((tfar - tnear) / dt), P->dims.w);
+    __global const float4 *M = lut + P->lead.w;
+    float f = M[2].x;
+    int id = m_int(M[0], 3);
+    float3 ox = (o - P->origin.xyz) / P->spacing.xyz, dx = d / P->spacing.xyz;
+    for (int i = 0; i < n; ++i) {
+        float t = tnear + ((float)i + 0.5f) * dt;
+        float3 q = ox + t * dx;
+        Sample s = sample_packet(G, P, q.x, q.y, q.z);
+        Coef c = {F0, F0, F0, F0, F0, F0, F0, F0, F0};
+        MATERIAL_EVAL(id, &s, &c);
+        float seg = fmin(dt, tfar - (tnear + (float)i * dt));
+        float3 sigma = (float3)(m_finite(c.sr + c.ar), m_finite(c.sg + c.ag), m_finite(c.sb + c.ab)) * f;
+        float3 e = (float3)(m_finite(c.er), m_finite(c.eg), m_finite(c.eb)) * f;
+        float3 tau = sigma * seg;
+        float3 w = (float3)(m_segment(tau.x, seg), m_segment(tau.y, seg), m_segment(tau.z, seg));
+        light += exp(-depth) * e * w;
+        depth += tau;
+    }
+    return light;
+}
+
 __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __global const float4 *lut,
                      __global const Params *volumes, const int count, __global const uchar *visible,
                      __global const float4 *frames, const int target, const float4 light, const int4 points,
@@ -113,6 +154,15 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
     float3 trans = (float3)(0.0f);
     int kind = (int)light.w;
     int ways = kind < 0 ? 14 : 1;
+    if (kind == -2) {   /* the glow: stored as radiance, the mean over the directions */
+        float3 sum = (float3)(0.0f);
+        for (int a = 0; a < 14; ++a) {
+            float3 dw = (float3)(AMBIENT[a][0], AMBIENT[a][1], AMBIENT[a][2]);
+            for (int v = 0; v < count; ++v) sum += glow(&G[v], &PV[v], lut, visible, frames + 6 * v, pw, dw);
+        }
+        out[offset + (kz * points.y + j) * points.x + i] = (float4)(sum / 14.0f, 0.0f);
+        return;
+    }
     for (int a = 0; a < ways; ++a) {
         float3 dw;
         float far = INFINITY;
@@ -131,5 +181,8 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
         trans += exp(-depth);
     }
     trans /= (float)ways;
-    out[offset + (kz * points.y + j) * points.x + i] = (float4)(trans, 0.0f);
+    /* stored as optical depth: it varies nearly linearly between the points where the transmittance is
+     * exponential, so the camera's trilinear reads of it err far less (exp is applied after the read) */
+    float3 depth = -log(fmax(trans, (float3)(1e-30f)));
+    out[offset + (kz * points.y + j) * points.x + i] = (float4)(depth, 0.0f);
 }

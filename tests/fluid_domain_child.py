@@ -78,9 +78,19 @@ scene.render.engine = "VOLRAY"
 scene.render.resolution_x, scene.render.resolution_y = 48, 36
 sources, left_out = mod_of["blender.frame"].scene_sources(bpy.context.evaluated_depsgraph_get())
 result = {"left_out": left_out, "sources": [{"model": s.model, "path": s.path, "grids": sorted(s.material.grids),
-                                             "placement": s.domain["placement"]} for s in sources]}
+                                             "read": sorted(g for g, _ in s.grids), "placement": s.domain["placement"]} for s in sources]}
 rendered, frame = mod_of["blender.engine"].render_image(bpy.context.evaluated_depsgraph_get(), 48, 36)
 result["image_max"] = float(rendered.image[..., :3].max())
+grids = frame.material_items[0].grids.grids
+made = grids["temperature (from flame)"]
+made = made.to_dense() if made.layout == "sparse" else made
+read = mod_of["core.volumes.vdb_io"]  # the flame as the cache holds it (half floats), per voxel
+cached = read.read_vdb(str(cache / "data" / "fluid_data_0001.vdb"), grid="flame")
+cached_flame = np.asarray((cached.to_dense() if cached.layout == "sparse" else cached).data, np.float32)
+expected = np.where(cached_flame > 0.01, 1.5 + cached_flame * 1.5, 0.0)
+result["temperature_max_error"] = float(np.abs(np.asarray(made.data, np.float32) - expected).max()) \
+    if made.data.shape == expected.shape else f"shape {made.data.shape} != {expected.shape}"
+result["stack_grids"] = sorted(grids)
 alpha = rendered.image[..., 3] > 0.01
 rows, cols = np.nonzero(alpha)
 result["covered"] = [int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())] if len(rows) else None

@@ -243,6 +243,10 @@ def test_render_properties_panels_show_for_volray_only(clean_scene, modules):
     assert panel.poll(bpy.context)
     assert "VOLRAY" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
     assert "VOLRAY" in bpy.types.RENDER_PT_color_management.COMPAT_ENGINES
+    # what the material model reads is edited in the panels Cycles' and EEVEE's users know
+    for name in ("EEVEE_MATERIAL_PT_volume", "DATA_PT_EEVEE_light", "DATA_PT_spot", "EEVEE_WORLD_PT_surface"):
+        assert "VOLRAY" in getattr(bpy.types, name).COMPAT_ENGINES, name
+    assert "VOLRAY" not in bpy.types.EEVEE_MATERIAL_PT_settings.COMPAT_ENGINES, "EEVEE's own settings stay EEVEE's"
     clean_scene.render.engine = "CYCLES"
     assert not panel.poll(bpy.context)
 

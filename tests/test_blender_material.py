@@ -277,6 +277,13 @@ def test_f12_renders_the_material_lit_by_the_scene(clean_scene, modules, tmp_pat
     scene = clean_scene
     obj, sun = _fire_scene(bpy, modules, scene, tmp_path)
     image = f12(bpy, scene, tmp_path, "fire")
+    renderer = modules("core.render").parallel_renderer(None)[0]
+    builds, uploads = renderer.shadow_builds, renderer.uploads
+    camera = scene.camera
+    camera.location.x += 0.5  # a new view: the voxels, the shadow volumes and the kernels are reused
+    f12(bpy, scene, tmp_path, "moved")
+    assert (renderer.shadow_builds, renderer.uploads) == (builds, uploads)
+    camera.location.x -= 0.5
     frame_mod, engine = modules("blender.frame"), modules("blender.engine")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     rendered, frame = engine.render_image(depsgraph, W, H)
@@ -340,10 +347,15 @@ def test_a_smoke_domain_renders_from_its_cache(tmp_path):
     assert result["left_out"] == [] and len(result["sources"]) == 1
     source = result["sources"][0]
     assert source["model"] == "MATERIAL" and source["path"].endswith("fluid_data_0001.vdb")
-    assert source["grids"] == ["density", "flame"]  # the temperature from the flame, not the heat grid
+    # the temperature made from the flame per voxel (as Cycles does), not the cached heat grid
+    assert source["grids"] == ["density", "temperature (from flame)"] and source["read"] == ["density", "flame"]
     np.testing.assert_allclose(source["placement"]["cell"], (2.0 / 16,) * 3, rtol=1e-6)
     np.testing.assert_allclose(source["placement"]["origin"], (-1.0 + 1.0 / 16,) * 3, rtol=1e-6)  # p0 + cell / 2
     assert result["image_max"] > 0.05
+    assert result["temperature_max_error"] == 0.0
+    # and the blackbody of that temperature per voxel, as Cycles' stochastic lookup averages it (per_voxel.py)
+    assert result["stack_grids"] == ["density", "temperature (from flame)",
+                                     *(f"temperature (from flame) per voxel.{c}" for c in "xyz")]
     top, bottom, left, right = result["covered"]
     assert 0 < top and bottom < 35 and 0 < left and right < 47  # the smoke sits inside the frame
     assert not result["frame2"]["rendered"] and "no cache for frame 2" in result["frame2"]["left_out"][0]

@@ -57,10 +57,12 @@ def item(stack, material, name: str = "v") -> MaterialItem:
 # ---------------------------------------------------------------- closed forms
 @pytest.mark.parametrize("layout", ["dense", "sparse"])
 def test_an_emitting_absorbing_cube_is_the_closed_form(renderer, layout):
-    """E (1 - exp(-s L)) / s along a chord of length L, per colour."""
+    """E (1 - exp(-s L)) / s along a chord of length L, per colour: emission and absorption both follow the
+    density grid (Cycles draws a volume only where its material reads a grid), so their ratio is constant
+    along the ray, through the one voxel over which the grid falls to its background at the box's faces."""
     n, s = 16, 0.2
-    mat = M.finish(M.add_shader(M.emission(const(1.0, 0.5, 0.25), const(2.0)),
-                                M.volume_absorption(const(0.0, 0.5, 0.75), const(s))))
+    mat = M.finish(M.add_shader(M.emission(const(1.0, 0.5, 0.25), op("MULTIPLY", const(2.0), Grid("density"))),
+                                M.volume_absorption(const(0.0, 0.5, 0.75), op("MULTIPLY", const(s), Grid("density")))))
     sigma = s * np.array([1.0, 0.5, 0.25])  # (1 - Color) * Density
     expected = np.array([2.0, 1.0, 0.5]) * (1 - np.exp(-sigma * n)) / sigma
     res = render_material(renderer, [item(cube(n), mat)], NONE, down(n), S.with_(layout=layout), "BVR")
@@ -76,7 +78,7 @@ def test_absorption_in_front_of_the_world_lets_it_through_per_colour(renderer):
     from addon.blender.frame import to_result
 
     n, s = 16, 0.1
-    mat = M.finish(M.volume_absorption(const(0.2, 0.6, 0.9), const(s)))
+    mat = M.finish(M.volume_absorption(const(0.2, 0.6, 0.9), op("MULTIPLY", const(s), Grid("density"))))
     world = np.array([1.0, 0.8, 0.5], np.float32)
     res = render_material(renderer, [item(cube(n), mat)], NONE, down(n), S, "FAST")
     pixels = to_result(res.image, None, world, res.transmittance).reshape(16, 16, 4)[::-1]
@@ -232,7 +234,8 @@ def test_shadow_volumes_are_built_once_and_an_orbit_reuses_them(renderer):
     settings = RenderSettings(width=8, height=8, step=1.0)
     first = render_material(renderer, [item(stack, mat)], lighting, Camera.orbit_volume(stack.grids["density"], 10, 5),
                             settings, "FAST")
-    assert not first.material["shadows"]["reused"] and first.material["shadows"]["volumes"] == 5  # 4 lights + world
+    # 4 lights, the world, and the fire's glow on its own smoke
+    assert not first.material["shadows"]["reused"] and first.material["shadows"]["volumes"] == 6
     builds = renderer.shadow_builds
     orbit = render_material(renderer, [item(stack, mat)], lighting, Camera.orbit_volume(stack.grids["density"], 80, 30),
                             settings.with_(step=2.0), "FAST")
@@ -240,7 +243,7 @@ def test_shadow_volumes_are_built_once_and_an_orbit_reuses_them(renderer):
     moved = Lighting((Light("SUN", (2, 2, 2), direction=(0.0, 0.0, -1.0)),), lighting.world)
     render_material(renderer, [item(stack, mat)], moved, Camera.orbit_volume(stack.grids["density"], 80, 30),
                     settings, "FAST")
-    assert renderer.shadow_builds == builds + 2  # the sun and the world: the light moved
+    assert renderer.shadow_builds == builds + 3  # the sun, the world and the glow again: the light moved
 
 
 def test_several_volumes_shadow_each_other(renderer):
@@ -313,8 +316,66 @@ def test_memory_report_counts_each_grid(renderer):
     res = render_material(renderer, [item(stack, mat, "fire")], lighting, down(32), RenderSettings(width=4, height=4),
                           "FAST")
     grids = res.storage["grids"]["fire"]
-    assert set(grids) == {"density", "temperature"} and all(v > 0 for v in grids.values())
-    assert res.material["channels"]["fire"] == ["density", "temperature"]
+    # the blackbody of the temperature, as Cycles averages it per voxel (look/per_voxel.py): a colour grid
+    assert set(grids) == {"density", *(f"temperature per voxel.{c}" for c in "xyz")}
+    assert all(v > 0 for v in grids.values())
+    assert res.material["channels"]["fire"] == ["density", *(f"temperature per voxel.{c}" for c in "xyz")]
+
+
+# ---------------------------------------------------------------- what Cycles averages per voxel
+def _checker_fire(layout: str = "dense"):
+    """Temperature 0 and 2 (2000 K) in alternate x slices, a thin constant density: a flame's edge everywhere."""
+    n = 8
+    temp = np.zeros((n, n, n), np.float32)
+    temp[:, :, ::2] = 2.0
+    grids = {"density": Volume(np.full((n, n, n), 0.05, np.float32)), "temperature": Volume(temp)}
+    if layout == "sparse":
+        grids = {k: from_dense(v) for k, v in grids.items()}
+    mat = M.finish(M.principled_volume({"Density": const(1.0), "Blackbody Intensity": const(1.0),
+                                        "Density Attribute": "density", "Temperature Attribute": "temperature"}))
+    return GridStack(grids), mat
+
+
+@pytest.mark.parametrize("layout", ["dense", "sparse"])
+def test_the_blackbody_is_blended_from_its_voxels_as_cycles_reads_the_temperature(renderer, layout):
+    """Cycles reads Principled Volume's temperature one voxel at a time (a stochastic lookup), so between a
+    2000 K and a cold voxel it shows the mean of their radiances, not the radiance of 1000 K: the term is a
+    grid of its own, evaluated per voxel (look/per_voxel.py); the kernels and the reference agree on it."""
+    from addon.core.look import per_voxel
+
+    stack, mat = _checker_fire(layout)
+    blended = item(stack, mat)
+    assert blended.material.grids == {"density", "temperature per voxel"}
+    from addon.core.look.expressions import evaluate
+
+    # the radiance of one 2000 K voxel, from the unsplit expression
+    radiance = evaluate(per_voxel.unmarked(mat).emission, {"temperature": np.full(1, 2.0), "density": np.full(1, 0.05)},
+                        (1,))[0]
+    channel = blended.grids.grids["temperature per voxel.x"]
+    values = channel.to_dense().data if layout == "sparse" else channel.data
+    np.testing.assert_allclose(values[:, :, ::2], radiance[0], rtol=1e-6)
+    assert np.all(values[:, :, 1::2] == 0.0)
+    camera, settings = down(8), RenderSettings(width=16, height=16, step=0.125)
+    image = render_material(renderer, [blended], NONE, camera, settings, "BVR").image
+    ref, _ = render_material_reference([blended], NONE, camera, settings)
+    np.testing.assert_allclose(image[..., :3], ref[..., :3], rtol=5e-3, atol=1e-7)  # float32 steps against float64
+    # against the blackbody of the blended temperature (what a renderer without stochastic reads shows)
+    at_sample = MaterialItem(stack, per_voxel.unmarked(mat), np.eye(4), "v")
+    plain = render_material(renderer, [at_sample], NONE, camera, settings, "BVR").image
+    ratio = image[..., 0].mean() / plain[..., 0].mean()
+    assert 2.0 < ratio < 3.2, ratio  # T^4 over a linear ramp: 1/2 against 1/5 of the hot radiance
+
+
+def test_a_per_voxel_term_of_two_grids_stays_at_the_sample_with_a_note():
+    from addon.core.look.per_voxel import split_per_voxel
+
+    stack, _ = _checker_fire()
+    stack = GridStack({**stack.grids, "heat": stack.grids["temperature"]})
+    mat = M.finish(M.principled_volume({"Density": const(1.0), "Blackbody Intensity": Grid("heat"),
+                                        "Density Attribute": "density", "Temperature Attribute": "temperature"}))
+    split, grids = split_per_voxel(mat, stack)
+    assert split.grids == {"density", "temperature", "heat"} and set(grids.grids) == set(stack.grids)
+    assert any("averages per voxel is evaluated at the sample" in note for note in split.notes), split.notes
 
 
 # ---------------------------------------------------------------- numerical stability
@@ -323,12 +384,12 @@ def test_stiff_and_extreme_coefficients_stay_finite(renderer):
     finite, the closed form's limits, no NaN."""
     n = 8
     for density, emit in ((1e6, 1.0), (1e-9, 1.0), (0.5, 1e20), (0.0, 3.0)):
-        mat = M.finish(M.add_shader(M.emission(const(1, 1, 1), const(emit)),
-                                    M.volume_absorption(const(0, 0, 0), const(density))))
+        mat = M.finish(M.add_shader(M.emission(const(1, 1, 1), op("MULTIPLY", const(emit), Grid("density"))),
+                                    M.volume_absorption(const(0, 0, 0), op("MULTIPLY", const(density), Grid("density")))))
         res = render_material(renderer, [item(cube(n), mat)], NONE, down(n), S, "BVR")
         assert np.isfinite(res.image).all() and np.isfinite(res.transmittance).all()
         v = res.image[8, 8, 0]
-        expected = emit * (n if density == 0 else (1 - math.exp(-density * n)) / density)
+        expected = emit * (n if density == 0 else -math.expm1(-density * n) / density)
         assert v == pytest.approx(expected, rel=1e-3)
 
 
@@ -340,3 +401,92 @@ def test_nan_voxels_are_transparent_and_dark(renderer):
                                 M.volume_absorption(const(0, 0, 0), Grid("density"))))
     res = render_material(renderer, [item(GridStack.single(Volume(d)), mat)], NONE, down(n), S, "FAST")
     assert np.isfinite(res.image).all()
+
+
+# ---------------------------------------------------------------- the generated code and the bounds
+def _expressions():
+    """One tree per operation the translation produces, on a grid g (and h) spanning negative and positive."""
+    from addon.core.look import expressions as ex
+
+    g, h = Grid("g"), Grid("h")
+    trees = {}
+    for name in sorted(ex.UNARY):
+        trees[name] = op(name, g)
+    for name in sorted(ex.BINARY):
+        trees[name] = op(name, g, h)
+    for name in sorted(ex.TERNARY):
+        trees[name] = op(name, g, h, const(0.7))
+    trees["CLAMPED"] = op("MULTIPLY", g, h, clamp=True)
+    for mode in ex.MAP_RANGE_MODES:
+        trees[f"MAP_RANGE_{mode}"] = ex.map_range(g, const(-1.0), const(2.0), const(0.5), const(-3.0), mode=mode,
+                                                  steps=const(3.0), clamp=True)
+    stops = ((0.1, (0.2, 0.4, 0.8, 0.5)), (0.5, (1.0, 0.0, 0.3, 1.0)), (0.8, (0.0, 1.0, 0.5, 0.2)))
+    for interpolation in ("LINEAR", "CONSTANT", "EASE"):
+        trees[f"RAMP_{interpolation}"] = ex.Ramp(op("MULTIPLY", g, const(0.25)), stops, interpolation, "color")
+    trees["RAMP_ALPHA"] = ex.Ramp(g, stops, "LINEAR", "alpha")
+    trees["BLACKBODY"] = ex.Op("BLACKBODY", (op("MULTIPLY", op("ABSOLUTE", g), const(3000.0)),), 3)
+    trees["LUMINANCE"] = ex.luminance(ex.Op("COMBINE", (g, h, op("MULTIPLY", g, h)), 3))
+    return trees
+
+
+@pytest.mark.parametrize("name", sorted(_expressions()))
+def test_every_operation_compiles_to_what_numpy_computes(renderer, name):
+    """Emission = the tree of two grids, constant along z, seen along z: the kernel's generated code against
+    the float64 reference, which evaluates the same tree with expressions.evaluate (numpy), sample by sample."""
+    from addon.core.look import expressions as ex
+
+    n = 16
+    yy, xx = np.mgrid[:n, :n].astype(np.float32)
+    g2 = (xx - 6.3) * 0.4 + 0.01 * yy           # -2.5 .. 3.6 across the image
+    h2 = (yy - 7.1) * 0.35 + 0.02 * xx + 0.05
+    stack = GridStack({"g": Volume(np.repeat(g2[None], n, axis=0)), "h": Volume(np.repeat(h2[None], n, axis=0))})
+    tree = _expressions()[name]
+    mat = M.VolumeMaterial(scatter=const(0.0, 0.0, 0.0), absorb=const(0.0, 0.0, 0.0),
+                           emission=ex.as_color(tree), name=name)
+    cam = Camera(position=(7.5, 7.5, 200.0), target=(7.5, 7.5, 7.5), up=(0, 1, 0), projection="orthographic",
+                 ortho_height=16.0)
+    settings = RenderSettings(width=n, height=n, step=0.5)
+    res = render_material(renderer, [item(stack, mat)], NONE, cam, settings, "BVR")
+    ref, _ = render_material_reference([item(stack, mat)], NONE, cam, settings)
+    scale = max(1.0, np.abs(ref[..., :3]).max())
+    close = np.isclose(res.image[..., :3], ref[..., :3], rtol=3e-5, atol=3e-5 * scale)
+    # where a function jumps, a sample that lands on the jump may fall on either side in float32
+    jumps = name in ("ROUND", "FLOOR", "CEIL", "TRUNC", "FRACT", "MODULO", "FLOORED_MODULO", "SNAP", "WRAP",
+                     "PINGPONG", "SIGN", "LESS_THAN", "GREATER_THAN", "COMPARE", "MAP_RANGE_STEPPED", "RAMP_CONSTANT")
+    assert close.mean() >= (0.99 if jumps else 1.0), f"{name}: {np.count_nonzero(~close)} values differ"
+    assert np.abs(ref[..., :3]).max() > 0
+
+
+def test_bounds_hold_every_value_in_the_box():
+    """The interval arithmetic behind empty space skipping never leaves a value out: random boxes of (g, h),
+    random points in them, every tree."""
+    from addon.core.look import expressions as ex
+
+    rng = np.random.default_rng(7)
+    count = 300
+    lo_g, lo_h = rng.uniform(-3, 3, count), rng.uniform(-3, 3, count)
+    hi_g, hi_h = lo_g + rng.uniform(0, 2, count), lo_h + rng.uniform(0, 2, count)
+    ranges = {"g": (lo_g, hi_g), "h": (lo_h, hi_h)}
+    for name, tree in _expressions().items():
+        lo, hi = ex.bounds(tree, ranges, count)
+        for _ in range(20):
+            t = rng.random((2, count))
+            grids = {"g": lo_g + t[0] * (hi_g - lo_g), "h": lo_h + t[1] * (hi_h - lo_h)}
+            v = ex.evaluate(tree, grids, (count,))
+            ok = np.isnan(v) | ((v >= lo - 1e-9 * np.abs(lo)) & (v <= hi + 1e-9 * np.abs(hi)))
+            assert ok.all(), f"{name}: a value outside its bounds"
+
+
+def test_a_brick_is_empty_only_where_extinction_and_emission_are_zero(renderer):
+    from addon.core.render.material_scene import visibility
+
+    n = 32
+    d = np.zeros((n, n, n), np.float32)
+    d[:8, :8, :8] = 1.0
+    stack = GridStack.single(Volume(d))
+    dense = M.finish(M.volume_absorption(const(0, 0, 0), Grid("density")))
+    seen = visibility(item(stack, dense), stack.to_channels("dense"), 8)
+    assert seen[0, 0, 0] and seen[1, 1, 1] and not seen[3, 3, 3]  # bricks padded by the voxel a read reaches
+    glow = M.finish(M.add_shader(M.emission(const(1, 1, 1), const(1.0)), M.volume_absorption(const(0, 0, 0),
+                                                                                          Grid("density"))))
+    assert visibility(item(stack, glow), stack.to_channels("dense"), 8).all()  # emission fills the box

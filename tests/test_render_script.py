@@ -54,6 +54,7 @@ def test_engine_ct(tmp_path):
     assert proc.returncode == 0, proc.stderr
     results = check_results(tmp_path / "engine.json", 1, {"BVR", "FAST"})
     assert results["volumes"][0]["shape"] == [128, 256, 256]
+    assert results["volumes"][0]["shading_model"] == "transfer function"
     assert all(r["sequential_s"] is None and r["speedup"] is None for r in results["runs"])
 
 

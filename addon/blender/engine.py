@@ -89,8 +89,10 @@ def stats_text(rendered, frame) -> str:
     return text
 
 
-#: F12 renders in this many horizontal bands, so Esc stops between them and the image fills in.
+#: F12 renders in up to this many horizontal bands, so Esc stops between them and the image fills in;
+#: an image of fewer than BAND_PIXELS pixels per band renders in fewer (a band has a fixed cost).
 BANDS = 4
+BAND_PIXELS = 250_000
 
 
 class VolrayRenderEngine(bpy.types.RenderEngine):
@@ -124,10 +126,12 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
         window = border(scene.render, width, height)
         x0, y0, x1, y1 = window or (0, 0, width, height)
         back = background(scene)
-        image = np.zeros((height, width, 4), np.float32)
-        trans = np.ones((height, width, 3), np.float32)
         out = self.begin_result(0, 0, x1 - x0, y1 - y0)
-        out.layers[0].passes["Combined"].rect.foreach_set(to_result(image, window, back))
+        pixels = np.zeros(((y1 - y0) * (x1 - x0), 4), np.float32)  # the world's colour until a band lands
+        if back is not None:
+            pixels[:, :3], pixels[:, 3] = back, 1.0
+        pixels = pixels.reshape(-1)
+        out.layers[0].passes["Combined"].rect.foreach_set(pixels)
         rendered, frame = None, None
         try:
             self.update_stats("", "Volray: reading the volumes")
@@ -140,7 +144,8 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
 
             job = prepare(depsgraph, width, height)
             frame = job.frame
-            bands = _bands(x0, height - y1, x1 - x0, y1 - y0, BANDS) if not frame.empty else []
+            count = max(1, min(BANDS, (x1 - x0) * (y1 - y0) // BAND_PIXELS))
+            bands = _bands(x0, height - y1, x1 - x0, y1 - y0, count) if not frame.empty else []
             for n, band in enumerate(bands):
                 if self.test_break():
                     break
@@ -150,10 +155,12 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
                 if rendered is None:
                     break
                 bx, by, bw, bh = band
-                image[by:by + bh, bx:bx + bw] = rendered.image[by:by + bh, bx:bx + bw]
-                if rendered.transmittance is not None:
-                    trans[by:by + bh, bx:bx + bw] = rendered.transmittance[by:by + bh, bx:bx + bw]
-                pixels = to_result(image, window, back, trans if rendered.transmittance is not None else None)
+                # only the band's rows are converted (the result is bottom row first, cut to the border)
+                rows = to_result(rendered.image[by:by + bh, bx:bx + bw], None, back,
+                                 None if rendered.transmittance is None else
+                                 rendered.transmittance[by:by + bh, bx:bx + bw])
+                first = height - by - bh - y0
+                pixels[first * bw * 4:(first + bh) * bw * 4] = rows
                 out.layers[0].passes["Combined"].rect.foreach_set(pixels)
                 self.update_result(out)
                 self.update_progress(shown[0] + (1.0 - shown[0]) * (n + 1) / len(bands))
@@ -212,6 +219,11 @@ def _notes(rendered) -> list[str]:
 _SHARED_PANELS = ("properties_output", "properties_data_camera", "properties_data_volume", "properties_object",
                   "properties_view_layer")
 _SHARED_RENDER = ("RENDER_PT_color_management",)
+#: ...and what the material model reads, to be edited where Cycles' and EEVEE's users edit it: the material's
+#: slots and its Volume input, a light's colour, power, size and spot cone, the World's Surface (its
+#: Background node).  EEVEE's own settings panels (shadow resolution, blend modes) stay EEVEE's.
+_SHARED_NAMED = ("EEVEE_MATERIAL_PT_context_material", "EEVEE_MATERIAL_PT_volume", "DATA_PT_context_light",
+                 "DATA_PT_EEVEE_light", "DATA_PT_spot", "EEVEE_WORLD_PT_surface")
 
 
 def _shared_panels():
@@ -221,7 +233,7 @@ def _shared_panels():
         if not isinstance(engines, set) or not isinstance(cls, type) or not issubclass(cls, bpy.types.Panel):
             continue
         module = cls.__module__.rsplit(".", 1)[-1]
-        if module in _SHARED_PANELS or name.startswith(_SHARED_RENDER):
+        if module in _SHARED_PANELS or name.startswith(_SHARED_RENDER) or name in _SHARED_NAMED:
             yield cls
 
 

@@ -13,7 +13,8 @@ config).  What the material names is what Cycles gives a domain's shader
 
 * ``density``, ``flame`` as cached; ``color`` the colour grids over the density;
 * ``temperature`` from the **flame**: ``flame > 0.01 ? ignition + flame (max - ignition) : 0`` (1 = 1000 K
-  with Principled Volume's default Temperature), as Cycles and EEVEE compute it;
+  with Principled Volume's default Temperature), per voxel as Cycles and EEVEE compute it (a grid made on
+  loading, :func:`derived_grids`);
 * ``heat`` the cached heat halved.
 
 The high-resolution noise grids are not read (Quick Smoke never turns noise on); the base resolution
@@ -99,24 +100,53 @@ def domain_placement(settings, mesh_min, mesh_max, config: dict | None) -> dict:
 
 def place_grids(grids: dict, placement: dict) -> dict:
     """Each cached grid moved from Mantaflow's index space (uniform voxels from 0) into the domain's
-    local space: voxel ``(i, j, k)`` of the file at ``origin + cell * (i, j, k)``."""
+    local space: voxel ``(i, j, k)`` of the file at ``origin + cell * (i, j, k)``; the same placed grid for
+    the same read grid and placement (so the device's caches keep it across renders)."""
     cell = np.asarray(placement["cell"])
     origin = np.asarray(placement["origin"])
     out = {}
     for name, volume in grids.items():
-        start = np.round(np.asarray(volume.origin) / np.asarray(volume.spacing))  # the box's first index
-        out[name] = replace(volume, spacing=tuple(cell), origin=tuple(origin + cell * start))
+        key = (volume.content_key(), tuple(cell), tuple(origin))
+        placed = _PLACED.get(key)
+        if placed is None:
+            start = np.round(np.asarray(volume.origin) / np.asarray(volume.spacing))  # the box's first index
+            placed = replace(volume, spacing=tuple(cell), origin=tuple(origin + cell * start))
+            if len(_PLACED) > 32:
+                _PLACED.clear()
+            _PLACED[key] = placed
+        out[name] = placed
+    return out
+
+
+_PLACED: dict = {}
+
+#: The grid that :func:`derived_grids` makes from the flame: Cycles' ``temperature`` of a domain.
+TEMPERATURE = "temperature (from flame)"
+
+
+def flame_temperature(settings) -> tuple[float, float]:
+    """The domain's (ignition, maximum) temperatures, 1 = 1000 K."""
+    return float(getattr(settings, "flame_ignition", 1.5)), float(getattr(settings, "flame_max_temp", 3.0))
+
+
+def derived_grids(grids: dict, derive: dict, mapped) -> dict:
+    """``grids`` with the grids ``derive`` names made per voxel: ``{TEMPERATURE: ("flame", ignition,
+    maximum)}`` gives ``flame > 0.01 ? ignition + flame (maximum - ignition) : 0`` (``rna_fluid.cc``);
+    ``mapped(volume, fn)`` applies a voxel-wise ``fn`` with ``fn(0) == 0`` to a dense or sparse grid."""
+    out = dict(grids)
+    for name, (source, ign, top) in derive.items():
+        if source in grids:
+            out[name] = mapped(grids[source], lambda a, ign=ign, top=top: np.where(
+                a > 0.01, ign + a * (top - ign), 0.0).astype(np.float32))
     return out
 
 
 def domain_material(material, settings, grid_names: set[str]):
     """The material with the attributes Cycles gives a domain: temperature from the flame, colour over
     the density, heat halved (see the module docstring)."""
-    ign = float(getattr(settings, "flame_ignition", 1.5))
-    top = float(getattr(settings, "flame_max_temp", 3.0))
-    flame = ex.Grid("flame")
-    names = {"temperature": ex.op("MULTIPLY", ex.op("GREATER_THAN", flame, ex.const(0.01)),
-                                  ex.op("ADD", ex.const(ign), ex.op("MULTIPLY", flame, ex.const(top - ign))))}
+    # per voxel, as Cycles computes it (then interpolated): from the flame at the sample, the jump at
+    # 0.01 would be a hard edge where Cycles' is a voxel wide
+    names = {"temperature": ex.Grid(TEMPERATURE)}
     if {"color_r", "color_g", "color_b"} <= grid_names:
         density = ex.Grid("density")
         names["color"] = ex.Op("COMBINE", tuple(ex.op("DIVIDE", ex.Grid(f"color_{c}"), density) for c in "rgb"), 3)
@@ -166,7 +196,9 @@ def domain_source(obj, depsgraph) -> dict:
     if getattr(settings, "use_adaptive_domain", False) and config is None:
         notes.append("adaptive domain without its config file: placed as a fixed domain")
     material = replace(material, notes=tuple(notes))
-    grids = tuple(sorted((g, 1) for g in material.grids if g in names))
+    derive = {TEMPERATURE: ("flame", *flame_temperature(settings))} if TEMPERATURE in material.grids else {}
+    read = {g for g in material.grids if g in names} | {source for source, *_ in derive.values() if source in names}
+    grids = tuple(sorted((g, 1) for g in read))
     return {"path": str(path), "grid": "density", "index": -1, "transfer": "auto", "model": "MATERIAL",
             "reason": "a fluid domain: its material", "material": material, "grids": grids,
-            "domain": {"placement": placement}}
+            "domain": {"placement": placement, "derive": derive}}

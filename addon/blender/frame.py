@@ -130,6 +130,9 @@ def _material_source(source: Source, obj) -> None:
     render = getattr(data, "render", None)
     space = getattr(render, "space", "OBJECT") if render is not None else "OBJECT"
     material = translate(object_material(obj), names, space)
+    if not material.grids & names:
+        raise VolrayError(f"its material '{material.name}' reads none of its grids ({', '.join(sorted(names))}): "
+                          "Cycles draws nothing then, and so does Volray (read one with an Attribute node)")
     source.material = material
     source.grids = tuple(sorted((g, 3 if kinds.get(g, "").startswith("vec3") else 1) for g in material.grids
                                 if g in names))
@@ -166,7 +169,7 @@ def material_item(source: Source, cache):
     read (a vector grid as three), placed as the source says."""
     from ..core.render import MaterialItem
     from ..core.volumes import GridStack, vector_channels
-    from .fluid_domain import place_grids
+    from .fluid_domain import derived_grids, place_grids
 
     grids, vectors = {}, []
     for name, width in source.grids:
@@ -181,6 +184,9 @@ def material_item(source: Source, cache):
     domain = source.domain or {}
     if domain.get("clipping"):
         grids = {name: _clipped(volume, domain["clipping"]) for name, volume in grids.items()}
+    if domain.get("derive"):
+        grids = derived_grids(grids, domain["derive"], _mapped)
+        grids = {n: g for n, g in grids.items() if n in source.material.grids or n == source.grid}
     if domain.get("placement"):
         grids = place_grids(grids, domain["placement"])
     stack = GridStack(grids, tuple(vectors), primary=source.grid, name=source.name)
@@ -190,16 +196,15 @@ def material_item(source: Source, cache):
 def _clipped(volume, clipping: float):
     """A grid with its values at or below ``clipping`` made 0: the volume's *Clipping*, as Cycles
     deactivates those voxels."""
-    if volume.layout == "sparse":
-        from dataclasses import replace
+    return _mapped(volume, lambda a: np.where(a > clipping, a, 0).astype(a.dtype))
 
-        atlas = np.where(volume.atlas > clipping, volume.atlas, 0).astype(volume.atlas.dtype)
-        constants = np.where(volume.constants > clipping, volume.constants, 0).astype(volume.constants.dtype)
-        return replace(volume, atlas=atlas, constants=constants, value_range=None)
-    from ..core.volumes import Volume
 
-    data = np.where(volume.data > clipping, volume.data, 0).astype(volume.data.dtype)
-    return Volume(data, volume.spacing, volume.origin, name=volume.name, info=volume.info)
+def _mapped(volume, fn):
+    """``volume`` with ``fn`` applied to each voxel (``fn(0) == 0``), once per (grid, fn's code and values)."""
+    from ..core.volumes import map_voxels
+
+    key = (fn.__code__, fn.__defaults__, tuple(c.cell_contents for c in fn.__closure__ or ()))
+    return map_voxels(volume, fn, key)[0]
 
 
 def frame_lighting(depsgraph):
@@ -264,14 +269,14 @@ def to_result(image: np.ndarray, window: tuple[int, int, int, int] | None, back:
         image = image[height - y1:height - y0, x0:x1]
         if transmittance is not None:
             transmittance = transmittance[height - y1:height - y0, x0:x1]
-    out = image[::-1].astype(np.float32, copy=True)
+    out = np.empty(image.shape, np.float32)
+    out[...] = image[::-1]
     if back is not None:
-        if transmittance is not None:
-            out[..., :3] += transmittance[::-1] * back
-        else:
-            out[..., :3] += (1.0 - out[..., 3:4]) * back
+        through = transmittance[::-1] if transmittance is not None else 1.0 - out[..., 3:4]
+        rgb = out[..., :3]
+        rgb += through * np.asarray(back, np.float32)
         out[..., 3] = 1.0
-    return np.ascontiguousarray(out).reshape(-1)
+    return out.reshape(-1)
 
 
 @dataclass

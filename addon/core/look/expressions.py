@@ -96,6 +96,11 @@ TERNARY = {"MULTIPLY_ADD", "COMPARE", "SMOOTH_MIN", "SMOOTH_MAX", "WRAP", "MIX"}
 #: Width-changing operations: a colour's luminance, its average, one channel; three floats as a colour.
 SPECIAL = {"LUMINANCE": 1, "AVERAGE": 1, "CHANNEL0": 1, "CHANNEL1": 1, "CHANNEL2": 1, "COMBINE": 3,
            "MAP_RANGE": 1, "BLACKBODY": 3}
+#: ``Op("PER_VOXEL", (x,), x.width)``: ``x`` is a function of one grid that Cycles evaluates at one voxel picked
+#: with the trilinear weights (its stochastic lookup), so its expectation is ``x`` per voxel, interpolated;
+#: :func:`~.per_voxel.split_per_voxel` makes such a term a grid of its own.  Where it stays (it names several
+#: grids), it is ``x`` at the sample.
+PER_VOXEL = "PER_VOXEL"
 #: Map Range's interpolations.
 MAP_RANGE_MODES = ("LINEAR", "STEPPED", "SMOOTHSTEP", "SMOOTHERSTEP")
 
@@ -339,6 +344,8 @@ def _op_numpy(n: Op, args, shape):
         from .blackbody import blackbody_rgb
 
         return blackbody_rgb(args[0])
+    if n.op == PER_VOXEL:
+        return args[0]
     if n.width == 3:
         args = [_widen(np.broadcast_to(a, shape) if a.ndim < len(shape) else a, shape) for a in args]
     out = NUMPY[n.op](*args)
@@ -452,7 +459,7 @@ def _bounds(n, rng, ranges, count):
         args = [(lo if lo.ndim == 2 else np.repeat(lo[:, None], 3, 1), hi if hi.ndim == 2 else np.repeat(hi[:, None], 3, 1))
                 for lo, hi in args]
     lo, hi = _op_bounds(n, args, count)
-    if n.clamp:
+    if n.clamp and n.op != "MAP_RANGE":  # the Math node's Clamp; Map Range's clamps to its own ends
         lo, hi = np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0)
     return lo, hi
 
@@ -478,6 +485,8 @@ def _op_bounds(n: Op, args, count):
         return args[0][0][:, c], args[0][1][:, c]
     if o == "COMBINE":
         return np.stack([a[0] for a in args], 1), np.stack([a[1] for a in args], 1)
+    if o == PER_VOXEL:
+        return args[0]
     if o in ("ADD",):
         return args[0][0] + args[1][0], args[0][1] + args[1][1]
     if o == "SUBTRACT":
@@ -540,25 +549,15 @@ def _op_bounds(n: Op, args, count):
 
 
 def _map_range_bounds(args, clamp: bool, count: int):
-    (vlo, vhi), (fmin, _), (fmax, _), (tmin, _), (tmax, _), _steps, (mode, _) = args
-    # constants only in the from/to ends (the translation folds them): the factor is monotone in v
-    if not all(np.array_equal(lo, hi) for lo, hi in args[1:5]):
+    """Map Range with constant ends is monotone in its value in every mode (the factor is, and floor and
+    the smoothsteps keep order), so its range over [lo, hi] is that of its values at the two ends."""
+    (vlo, vhi), *ends, (mode, _) = args
+    if not all(np.array_equal(lo, hi) for lo, hi in ends):  # the translation folds them to constants
         return np.full(count, -np.inf), np.full(count, np.inf)
-    span = fmax - fmin
-    name = MAP_RANGE_MODES[int(mode[0])]
-    with np.errstate(all="ignore"):
-        f0, f1 = _safe_divide(vlo - fmin, span), _safe_divide(vhi - fmin, span)
-    if name in ("SMOOTHSTEP", "SMOOTHERSTEP"):
-        f0, f1 = np.clip(f0, 0, 1), np.clip(f1, 0, 1)
-    if name == "STEPPED":
-        f0, f1 = np.floor(np.minimum(f0, f1) * 64) / 64 - 1.0, np.ceil(np.maximum(f0, f1) * 64) / 64 + 1.0
-    flo, fhi = np.minimum(f0, f1), np.maximum(f0, f1)
-    r0, r1 = tmin + flo * (tmax - tmin), tmin + fhi * (tmax - tmin)
-    lo, hi = np.minimum(r0, r1), np.maximum(r0, r1)
-    if clamp or name in ("SMOOTHSTEP", "SMOOTHERSTEP"):
-        a, b = np.minimum(tmin, tmax), np.maximum(tmin, tmax)
-        lo, hi = np.clip(lo, a, b), np.clip(hi, a, b)
-    return lo, hi
+    fixed = [lo for lo, _ in ends]
+    r0 = _map_range(vlo, *fixed, mode, clamp)
+    r1 = _map_range(vhi, *fixed, mode, clamp)
+    return np.minimum(r0, r1), np.maximum(r0, r1)
 
 
 def _ramp_bounds(node: Ramp, lo, hi):
@@ -611,7 +610,7 @@ def _f(x: float) -> str:
 class ClProgram:
     """OpenCL C statements computing several trees from the sample's grid values.
 
-    ``channels`` maps a grid name to the index of its first channel in the sample (``s->c[i]``; a
+    ``channels`` maps a grid name to (its first channel in the sample, ``(s)->c[i]``, its width: a
     vector grid has three).  :meth:`value` gives the expression (a variable name) of a tree's channel
     ``k``; :attr:`lines` the statements, each node once.
     """
@@ -623,7 +622,7 @@ class ClProgram:
         self._count = 0
 
     def _var(self, expr: str) -> str:
-        name = f"e{self._count}"
+        name = f"m_e{self._count}"  # a prefix no kernel variable has
         self._count += 1
         self.lines.append(f"vf {name} = {expr};")
         return name
@@ -646,8 +645,8 @@ class ClProgram:
                 return "F0"
             first, width = found
             if width == 3 and n.width == 1:
-                return self._var(f"(s->c[{first}] + s->c[{first + 1}] + s->c[{first + 2}]) * (1.0f / 3.0f)")
-            return f"s->c[{first + (k if width == 3 else 0)}]"
+                return self._var(f"((s)->c[{first}] + (s)->c[{first + 1}] + (s)->c[{first + 2}]) * (1.0f / 3.0f)")
+            return f"(s)->c[{first + (k if width == 3 else 0)}]"
         if isinstance(n, Ramp):
             return self._ramp(n, k)
         o = n.op
@@ -661,6 +660,8 @@ class ClProgram:
             return self.value(n.args[0], int(o[-1]))
         if o == "COMBINE":
             return self.value(n.args[k], 0)
+        if o == PER_VOXEL:
+            return self.value(n.args[0], k)
         if o == "MAP_RANGE":
             args = [self.value(a, 0) for a in n.args[:6]]
             mode = int(n.args[6].value[0]) if isinstance(n.args[6], Const) else 0

@@ -11,7 +11,8 @@ as Cycles' SVM does (``intern/cycles/kernel/svm/closure.h``):
   ``sigma_a = max(1 - c, 0) max(1 - sqrt(max(Absorption Color, 0)), 0) rho``; emission
   ``Emission Strength * Emission Color * w``, not multiplied by density; blackbody, when its intensity
   is above 0, ``Tint * (sigma_SB 1e-6 / pi) mix(1, T^4, B) * blackbody(T)`` with
-  ``T = max(Temperature * max(grid(temperature attribute), 0), 0)``;
+  ``T = max(Temperature * max(grid(temperature attribute), 0), 0)``; Cycles reads that grid one voxel at
+  a time (a stochastic lookup), so the radiance is blended from its voxels' (:mod:`.per_voxel`);
 * **Volume Scatter**: ``sigma_s = Color * max(Density, 0) w``; **Volume Absorption**:
   ``sigma_a = (1 - Color) max(Density, 0) w``; **Emission**: ``Color * Strength * w``;
 * **Add Shader** sums, **Mix Shader** weighs its two sides by ``1 - Fac`` and ``Fac``.
@@ -32,6 +33,7 @@ from .blackbody import INTENSITY_SCALE
 from .expressions import (
     BLACK,
     ONE,
+    PER_VOXEL,
     ZERO,
     Const,
     Grid,
@@ -126,10 +128,11 @@ def principled_volume(inputs: dict, mix_weight=None, grid_names: set[str] | None
     temperature = _max0(temperature)
     t4 = _mul(_mul(temperature, temperature), _mul(temperature, temperature))
     strength = _mul(const(INTENSITY_SCALE), op("MIX", intensity_b, ONE, t4))
-    blackbody = _mul(_mul(as_color(get("Blackbody Tint")), Op("BLACKBODY", (temperature,), 3)),
-                     _mul(strength, w))
+    radiance = _mul(_mul(Op("BLACKBODY", (temperature,), 3), strength), op("GREATER_THAN", strength, ZERO))
+    if has("Temperature Attribute"):  # read by a stochastic lookup: its expectation is per voxel (per_voxel.py)
+        radiance = Op(PER_VOXEL, (radiance,), 3)
+    blackbody = _mul(_mul(as_color(get("Blackbody Tint")), radiance), w)
     blackbody = _mul(blackbody, op("GREATER_THAN", intensity_b, ZERO))
-    blackbody = _mul(blackbody, op("GREATER_THAN", strength, ZERO))
     g = _anisotropy(get("Anisotropy"))
     return Closure(scatter, absorb, _add(emission, blackbody), ((g, luminance(rho)),))
 

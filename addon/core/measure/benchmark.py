@@ -145,7 +145,8 @@ def benchmark(volumes: list[Volume], config: BenchmarkConfig, *,
         cam = camera(volume) if callable(camera) else (camera or Camera.orbit_volume(volume))
         ev = evic_on_device(volume, config.device, **(evic_options or {}))
         results["volumes"].append({**volume.summary(), "evic": float(ev.value), "evic_options": ev.options,
-                                   "transfer_function": tf.name, "first_look": tf.meta.get("first_look"),
+                                   # the only model the benchmark measures: the thesis' (a material needs a scene)
+                                   "shading_model": "transfer function", "transfer_function": tf.name, "first_look": tf.meta.get("first_look"),
                                    "camera": cam.to_dict()})
         reference = None
         if config.reference:

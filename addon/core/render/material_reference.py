@@ -9,7 +9,8 @@ volume in the order of their world distance (as ``scene.py``'s joint march):
 * single scattering: per light, its irradiance (:mod:`.lighting`), the phase of the angle between
   its way and the ray's, and the transmittance towards it **marched from the sample itself** through
   every volume (where the kernels read a coarse shadow volume); the world's ambient term, the
-  transmittance out of the scene averaged over :data:`~.lighting.AMBIENT_DIRECTIONS`, marched the same way;
+  transmittance out of the scene averaged over :data:`~.lighting.AMBIENT_DIRECTIONS`, marched the same
+  way; and the volumes' own emission arriving along those directions (:func:`glow`), scattered once;
 * the step's contribution ``T (E + sigma_s L) (1 - exp(-sigma_t dt)) / sigma_t`` and ``T *= exp(-sigma_t dt)``
   per colour.
 
@@ -96,6 +97,41 @@ def optical_depth(items, points_world: np.ndarray, directions: np.ndarray, far: 
     return depth
 
 
+def glow(items, points_world: np.ndarray, directions: np.ndarray, step: float = SHADOW_STEP) -> np.ndarray:
+    """``(N, 3)`` emitted radiance reaching world points from unit directions, every volume marched on its own
+    (its emission through its own extinction; one volume's glow is not dimmed by another)."""
+    total = np.zeros((len(points_world), 3))
+    for item in items:
+        if not item.material.emits:
+            continue
+        channels = item.grids.to_channels("dense", item.channel_names())
+        m = item.world_to_local
+        o = points_world @ m[:3, :3].T + m[:3, 3]
+        d = directions @ m[:3, :3].T
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        lo, hi = channels.box_min, channels.box_max
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b = (lo - o) / d, (hi - o) / d
+        tmin = np.where(d == 0, np.where((o >= lo) & (o <= hi), -np.inf, np.inf), np.minimum(a, b))
+        tmax = np.where(d == 0, np.where((o >= lo) & (o <= hi), np.inf, -np.inf), np.maximum(a, b))
+        tnear, tfar = np.maximum(tmin.max(axis=1), 0.0), tmax.min(axis=1)
+        dt = step * channels.min_spacing
+        n = np.ceil(np.where(tfar > tnear, tfar - tnear, 0.0) / dt).astype(np.int64)
+        spacing, origin = np.asarray(channels.spacing), np.asarray(channels.origin)
+        depth = np.zeros((len(o), 3))
+        for i in range(int(n.max(initial=0))):
+            act = np.flatnonzero(n > i)
+            t = tnear[act] + (i + 0.5) * dt
+            seg = np.minimum(dt, tfar[act] - (tnear[act] + i * dt))
+            _, sigma_t, emission = _coefficients(item, (o[act] + t[:, None] * d[act] - origin) / spacing)
+            tau = sigma_t * seg[:, None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w = np.where(tau > 1e-12, -np.expm1(-tau) / np.where(sigma_t > 0, sigma_t, 1.0), seg[:, None])
+            total[act] += np.exp(-depth[act]) * emission * w
+            depth[act] += tau
+    return total
+
+
 def _inscatter(items, lighting: Lighting, item, p_world: np.ndarray, ray_world: np.ndarray) -> np.ndarray:
     """In-scattered radiance ``(N, 3)`` at world points, before the scattering coefficient."""
     total = np.zeros((len(p_world), 3))
@@ -113,6 +149,11 @@ def _inscatter(items, lighting: Lighting, item, p_world: np.ndarray, ray_world: 
             dirs = np.broadcast_to(direction, p_world.shape)
             occlusion += np.exp(-optical_depth(items, p_world, dirs, np.full(len(p_world), np.inf)))
         total += np.asarray(world.radiance) * occlusion / len(AMBIENT_DIRECTIONS)
+    if any(other.material.emits for other in items):  # the volumes' own light, scattered once, isotropically
+        light = np.zeros((len(p_world), 3))
+        for direction in AMBIENT_DIRECTIONS:
+            light += glow(items, p_world, np.broadcast_to(direction, p_world.shape))
+        total += light / len(AMBIENT_DIRECTIONS)
     return total
 
 

@@ -15,7 +15,8 @@ arithmetic: a brick is empty when its extinction and its emission are zero every
 
 Shadows are transmittance volumes: per (light, volume) a coarse grid over the volume's box of the
 transmittance towards the light through every volume (``kernels/shadow.cl``), and per volume one for
-the world's ambient term.  They are cached on the renderer by what moves a shadow (the volumes, their
+the world's ambient term, and, where a volume scatters in a frame whose volumes emit, one of the
+emitted light arriving there (the glow a fire casts on its own smoke).  They are cached on the renderer by what moves a shadow (the volumes, their
 materials, the lights, the step) and rebuilt only when that changes: a new camera reuses them.
 
 Everything here is bpy-free; the Blender layer hands in plain descriptions (``blender/material_nodes.py``,
@@ -34,6 +35,7 @@ import numpy as np
 from ..errors import DeviceError, SettingsError
 from ..look.expressions import ClProgram, bounds, fold
 from ..look.material import VolumeMaterial
+from ..look.per_voxel import split_per_voxel
 from ..opencl.programs import launch
 from ..volumes.bricks import macrocell_visible, visible_box
 from ..volumes.grids import GridStack
@@ -93,6 +95,8 @@ class MaterialItem:
     def __post_init__(self) -> None:
         self.world_to_local = np.asarray(self.world_to_local, dtype=np.float64)
         self.world_per_local = 1.0 / similarity_scale(self.world_to_local, f"the volume '{self.name}'")
+        # the terms Cycles averages per voxel become grids here, so kernels and reference read the same
+        self.material, self.grids = split_per_voxel(self.material, self.grids)
 
     def local_camera(self, camera):
         return camera.transformed(self.world_to_local)
@@ -142,9 +146,7 @@ def generate(items: list[MaterialItem], maps: list[dict]) -> str:
             for part, fields in zip(parts, (("sr", "sg", "sb"), ("ar", "ag", "ab"), ("er", "eg", "eb"))):
                 node = fold(getattr(mat, part))
                 outs += [f"(o)->{f} = {prog.value(node, k)};" for k, f in enumerate(fields)]
-            lines = [line.replace("s->c[", "(s)->c[") for line in prog.lines + outs]
-            lines = [line.replace("vf e", "vf m_e").replace("(e", "(m_e").replace(" e", " m_e") for line in lines]
-            target.append((v, lines))
+            target.append((v, prog.lines + outs))
     channels = max(1, max((len({c for c, _ in m.values()}) and max(c + w for c, w in m.values()) for m in maps
                            if m), default=1))
     return (f"#define SHADING_MATERIAL 1\n#define MATERIAL_CHANNELS {channels}\n"
@@ -182,18 +184,20 @@ def _bits(value: int) -> float:
 
 
 def volume_block(item: MaterialItem, lighting: Lighting, material_id: int, stride: int, shadows: dict,
-                 ambient) -> np.ndarray:
-    """The volume's block of the material table (``kernels/material.h``'s layout)."""
+                 ambient: dict | None) -> np.ndarray:
+    """The volume's block of the material table (``kernels/material.h``'s layout); ``ambient`` holds the
+    world's occlusion volume and the volumes' glow (offsets, -1 for none) and their points and cells."""
     lights = _lights(lighting)
     block = np.zeros((HEADER + PER_LIGHT * len(lights), 4), dtype=np.float32)
     w2l = item.world_to_local
     lin = w2l[:3, :3]
-    ambient_offset, ambient_dims, ambient_cell = ambient if ambient is not None else (-1, (1, 1, 1), (1.0, 1.0, 1.0))
-    block[0] = (_bits(len(lights)), _bits(ambient_offset), _bits(stride), _bits(material_id))
+    ambient = ambient or {"ambient": -1, "glow": -1, "dims": (1, 1, 1), "cell": (1.0, 1.0, 1.0)}
+    ambient_dims, ambient_cell = ambient["dims"], ambient["cell"]
+    block[0] = (_bits(len(lights)), _bits(ambient["ambient"]), _bits(stride), _bits(material_id))
     block[1] = (*lighting.world.radiance, item.material.anisotropy)
     cell = shadows.get("cell", (1.0, 1.0, 1.0))
     block[2] = (item.space_factor, item.world_per_local, 1.0 / cell[0], 1.0 / cell[1])
-    block[3] = (_bits(ambient_dims[0]), _bits(ambient_dims[1]), _bits(ambient_dims[2]), 0.0)
+    block[3] = (_bits(ambient_dims[0]), _bits(ambient_dims[1]), _bits(ambient_dims[2]), _bits(ambient["glow"]))
     block[4] = (1.0 / cell[2], 1.0 / ambient_cell[0], 1.0 / ambient_cell[1], 1.0 / ambient_cell[2])
     for i, light in enumerate(lights):
         row = HEADER + PER_LIGHT * i
@@ -369,6 +373,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
     cl = renderer.cl
     mf = cl.mem_flags
     plan, total = [], 0
+    emitting = any(item.material.emits for item in packed.items)
     for v, ch in enumerate(packed.channels):
         for i, light in enumerate(lights):
             if light.shadow:
@@ -379,10 +384,15 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
             dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
             plan.append((v, -1, None, dims, cell, total))
             total += int(np.prod(dims))
+        if emitting and packed.items[v].material.scatters:  # the volumes' own light, scattered once
+            dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
+            plan.append((v, -2, None, dims, cell, total))
+            total += int(np.prod(dims))
     info = {"volumes": len(plan), "points": total, "build_s": 0.0, "reused": False,
             "shadow_points": SHADOW_POINTS, "ambient_points": AMBIENT_POINTS, "bytes": total * 16}
     entries = [{"cell": grid_points(ch.shape_xyz, SHADOW_POINTS)[1]} for ch in packed.channels]
-    ambient = [None] * len(packed.channels)
+    ambient = [{"ambient": -1, "glow": -1, "dims": grid_points(ch.shape_xyz, AMBIENT_POINTS)[0],
+                "cell": grid_points(ch.shape_xyz, AMBIENT_POINTS)[1]} for ch in packed.channels]
     out = cl.Buffer(renderer.context, mf.READ_WRITE, size=max(16, total * 16))
     if plan:
         t0 = time.perf_counter()
@@ -398,7 +408,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
             if stop is not None and stop():
                 return None
             if light is None:
-                code = np.array([0, 0, 0, -1], np.float32)
+                code = np.array([0, 0, 0, i], np.float32)  # -1 the world's occlusion, -2 the volumes' glow
             elif light.kind == "SUN":
                 code = np.array([*(-np.asarray(light.direction)), 0], np.float32)
             else:
@@ -415,7 +425,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
             except cl.Error as exc:
                 raise DeviceError(f"the OpenCL device failed building shadow volumes ({exc})") from None
             if light is None:
-                ambient[v] = (offset, dims, cell)
+                ambient[v]["ambient" if i == -1 else "glow"] = offset
             else:
                 entries[v][i] = (offset, dims)
             if progress is not None:
@@ -561,19 +571,25 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
                                       prelude=packed.prelude)
         args = (b["vol"], b["index"], table_buf, params[0], b["visible"], out_buf, count_buf, shadow_buf)
         global_size = renderer._global_size(rw, rh, local)
-    image = np.zeros((2, height, width, 4), dtype=np.float32)
+    # the image (premultiplied, clear) and the transmittance (1); the kernel writes only the rect's pixels, so
+    # only its rows are cleared on the device and read back (an F12 band is a quarter of the frame)
+    image = np.zeros((height, width, 4), dtype=np.float32)  # untouched pages cost nothing: bands stay cheap
+    through = np.ones((height, width, 3), dtype=np.float32)
     counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
+    plane, row = width * height * 16, width * 16
     try:
-        clear = np.zeros(4, np.float32)
-        cl.enqueue_fill_buffer(renderer.queue, out_buf, clear, 0, width * height * 16)
-        cl.enqueue_fill_buffer(renderer.queue, out_buf, np.array([1, 1, 1, 0], np.float32), width * height * 16,
-                               width * height * 16)
         kernel_s = 0.0
         if rw and rh:
+            for k, value in enumerate(((0, 0, 0, 0), (1, 1, 1, 0))):
+                cl.enqueue_fill_buffer(renderer.queue, out_buf, np.array(value, np.float32), k * plane + _y0 * row,
+                                       rh * row)
             built.kernel.set_args(*args)
             kernel_s = launch(cl, renderer.queue, built.kernel, global_size, local)
             cl.enqueue_copy(renderer.queue, counts, count_buf)
-        cl.enqueue_copy(renderer.queue, image, out_buf)
+            cl.enqueue_copy(renderer.queue, image[_y0:_y0 + rh], out_buf, src_offset=_y0 * row)
+            rows = np.empty((rh, width, 4), dtype=np.float32)
+            cl.enqueue_copy(renderer.queue, rows, out_buf, src_offset=plane + _y0 * row)
+            through[_y0:_y0 + rh] = rows[..., :3]
         renderer.queue.finish()
     except cl.Error as exc:
         raise DeviceError(f"the OpenCL device failed while rendering ({exc}); pick another device") from None
@@ -590,11 +606,11 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
         notes.append(auto_note)
     for item in items:
         notes += [f"{item.name}: {n}" for n in item.material.notes]
-    return RenderResult(image=image[0], variant=requested if requested != AUTO else AUTO, counters=counters,
+    return RenderResult(image=image, variant=requested if requested != AUTO else AUTO, counters=counters,
                         kernel_s=kernel_s, wall_s=time.perf_counter() - t_start, device=renderer.info["name"],
                         build_options=list(built.options), storage=storage, rect=rect, layout=layout, notes=notes,
                         auto={"variant": variant, "reasons": [auto_note]} if auto_note else None,
-                        transmittance=image[1][..., :3],
+                        transmittance=through,
                         material={"model": "material", "materials": [item.material.describe() for item in items],
                        "lighting": lighting.describe(), "shadows": shadow_info, "code_hash": packed.prelude_hash,
                                   "channels": {item.name: names for item, names in zip(items, packed.names)}})

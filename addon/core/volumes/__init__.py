@@ -11,7 +11,7 @@
 ``grids``        several grids of one volume (density, colour, flame, temperature) on the device's terms
 """
 
-from .grids import GridStack, vector_channels
+from .grids import GridStack, map_voxels, vector_channels
 from .importing import ImportPlan, prepare_import
 from .readers import read_volume
 from .sparse import SparseVolume
@@ -19,5 +19,5 @@ from .vdb_io import list_vdb_grids
 from .volume import Volume
 from .voxel_cache import VoxelCache
 
-__all__ = ["GridStack", "ImportPlan", "SparseVolume", "Volume", "VoxelCache", "list_vdb_grids", "prepare_import",
-           "read_volume", "vector_channels"]
+__all__ = ["GridStack", "ImportPlan", "SparseVolume", "Volume", "VoxelCache", "list_vdb_grids", "map_voxels",
+           "prepare_import", "read_volume", "vector_channels"]

@@ -13,7 +13,9 @@ the device holds, :class:`Channels`, in either layout:
 
 A vector grid (a colour) is three channels, ``name.x``, ``name.y``, ``name.z``.  Values are the grids'
 own (a density, a temperature), not mapped to 0..1: the material's expressions read them as they are.
-Outside a grid's own box, inside the union, the grid reads 0, its background.
+Outside a grid's own box the grid reads 0, its background, and the union box has one voxel of it on
+every side: a trilinear read near the data's edge then falls to 0 over the last voxel, as Cycles'
+reads of a grid do (the transfer-function model's box clamps to its edge voxels instead).
 """
 
 from __future__ import annotations
@@ -28,6 +30,42 @@ from .volume import BoxGeometry, Volume, new_token
 
 #: Bricks gathered per chunk when building the multi-channel atlas (about 3 million values per channel).
 _CHUNK_BRICKS = 4096
+#: Voxels of background around the union of the grids' boxes (see the module docstring).
+BORDER = 1
+
+
+def map_voxels(volume, fn, key) -> tuple:
+    """``fn`` applied to each voxel of ``volume`` (dense or sparse): one volume per channel of its result
+    (``fn(values)`` has the values' shape, or that shape plus 3).
+
+    A sparse grid's stored bricks and constant slots are mapped; outside them it reads 0, so ``fn(0)``
+    must be 0 there (the callers' functions are).  Made once per (grid, ``key``), ``key`` naming
+    ``fn``: the same result for the same grid keeps the device's caches warm across renders.
+    """
+    memo_key = (volume.content_key(), key)
+    found = _MAPPED.get(memo_key)
+    if found is not None:
+        return found
+    if len(_MAPPED) > 64:
+        _MAPPED.clear()
+    if volume.layout == "sparse":
+        from dataclasses import replace
+
+        atlas, constants = np.asarray(fn(volume.atlas)), np.asarray(fn(volume.constants))
+        parts = [(atlas, constants)] if atlas.ndim == volume.atlas.ndim else \
+            [(atlas[..., c], constants[..., c]) for c in range(atlas.shape[-1])]
+        found = tuple(replace(volume, atlas=np.ascontiguousarray(a, np.float32),
+                              constants=np.ascontiguousarray(k, np.float32), value_range=None) for a, k in parts)
+    else:
+        data = np.asarray(fn(volume.data))
+        parts = [data] if data.ndim == volume.data.ndim else [data[..., c] for c in range(data.shape[-1])]
+        found = tuple(Volume(np.ascontiguousarray(d, np.float32), volume.spacing, volume.origin, name=volume.name,
+                             info=volume.info) for d in parts)
+    _MAPPED[memo_key] = found
+    return found
+
+
+_MAPPED: dict = {}
 
 
 def vector_channels(name: str) -> tuple[str, str, str]:
@@ -65,8 +103,6 @@ class GridStack:
                               "resample them to one lattice")
         if self.primary not in self.grids and f"{self.primary}.x" not in self.grids:
             self.primary = next(iter(self.grids))
-        self._token = new_token()
-        self._channels: dict[tuple, Channels] = {}
 
     @classmethod
     def single(cls, volume, name: str = "density") -> GridStack:
@@ -91,14 +127,17 @@ class GridStack:
         return (name,) if name in self.grids else ()
 
     def content_key(self) -> tuple:
-        return ("grids", self._token)
+        """Identity of the content: its grids' own (a stack made again of the same volumes, as each frame
+        of the render engine makes it, is the same stack to the device caches)."""
+        return ("grids", tuple((name, grid.content_key()) for name, grid in sorted(self.grids.items())),
+                tuple(self.vectors))
 
     # -------------------------------------------------------------- the common box
     def _offsets(self) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
         """The union box's origin (world), each grid's box offset in it (voxels), the union's size."""
         spacing = np.asarray(next(iter(self.grids.values())).spacing, dtype=np.float64)
         starts = {n: np.asarray(g.origin, dtype=np.float64) / spacing for n, g in self.grids.items()}
-        lo = np.min(np.stack(list(starts.values())), axis=0)
+        lo = np.min(np.stack(list(starts.values())), axis=0) - BORDER
         offsets = {}
         for n, s in starts.items():
             off = s - lo
@@ -108,7 +147,7 @@ class GridStack:
                                   f"(offset {off} voxels)")
             offsets[n] = rounded.astype(np.int64)
         ends = np.max(np.stack([offsets[n] + np.asarray(g.shape_xyz) for n, g in self.grids.items()]), axis=0)
-        return lo * spacing, offsets, ends.astype(np.int64)
+        return lo * spacing, offsets, (ends + BORDER).astype(np.int64)
 
     def to_channels(self, layout: str, names: list[str] | None = None) -> Channels:
         """The device's form of the channels ``names`` (default all), in ``layout`` ("dense" or "sparse");
@@ -117,13 +156,17 @@ class GridStack:
         missing = [n for n in names if n not in self.grids]
         if missing:
             raise VolumeError(f"volume '{self.name}' has no grid {', '.join(missing)}")
-        key = (layout, tuple(names))
-        found = self._channels.get(key)
+        key = (self.content_key(), layout, tuple(names))
+        found = _CHANNELS.get(key)
         if found is None:
-            if len(self._channels) >= 4:
-                self._channels.clear()
-            found = self._channels[key] = (_dense(self, names) if layout == "dense" else _sparse(self, names))
+            if len(_CHANNELS) >= 8:  # a few frames' worth: a sequence's next frame makes new ones
+                _CHANNELS.pop(next(iter(_CHANNELS)))
+            found = _CHANNELS[key] = (_dense(self, names) if layout == "dense" else _sparse(self, names))
         return found
+
+
+#: Channels made, by (stack content, layout, channels): built once however often a frame makes its stack.
+_CHANNELS: dict[tuple, Channels] = {}
 
 
 def _lookup(grid, offset: np.ndarray, ix, iy, iz) -> np.ndarray:
@@ -179,8 +222,8 @@ def _sparse(stack: GridStack, names: list[str]) -> Channels:
         else:
             coords = _varying_bricks(grid, off, lead)
         stored.update(map(tuple, coords.tolist()))
-        if off.any() or not np.array_equal(np.asarray(grid.shape_xyz), shape):
-            stored.update(_face_bricks(off, np.asarray(grid.shape_xyz), lead, bricks))  # the grid's box ends there
+        # where the grid's box ends inside the union with values that are not its background
+        stored.update(_face_bricks(grid, off, lead, bricks))
     coords = np.array(sorted(stored, key=lambda c: (c[2], c[1], c[0])), dtype=np.int64).reshape(-1, 3)
     # bricks that are constant in every channel: their value per channel, at their first box voxel
     all_bricks = np.stack(np.meshgrid(*(np.arange(int(b)) for b in bricks), indexing="ij"), -1).reshape(-1, 3)
@@ -256,21 +299,28 @@ def _dense_as_sparse(volume: Volume) -> SparseVolume:
     return from_dense(volume)
 
 
-def _face_bricks(offset: np.ndarray, size: np.ndarray, lead: np.ndarray, bricks: np.ndarray
-                 ) -> list[tuple[int, int, int]]:
-    """Union-grid bricks on the faces of a grid's box (where it ends and its background begins), and
-    their neighbours on the outside, whose + apron reaches in."""
+def _face_bricks(grid, offset: np.ndarray, lead: np.ndarray, bricks: np.ndarray) -> list[tuple[int, int, int]]:
+    """Union-grid bricks on the faces of a grid's box where the grid is not 0 there (a brick whose + apron
+    crosses from its values to the background varies), and their outside neighbours, whose apron reaches in."""
+    size = np.asarray(grid.shape_xyz)
     lo = (offset + lead) // BRICK
     hi = (offset + lead + size - 1) // BRICK
     out = set()
     for axis in range(3):
-        for face in (lo[axis], hi[axis], lo[axis] - 1, hi[axis] + 1):
+        for face, inner in ((lo[axis], lo[axis]), (hi[axis], hi[axis]), (lo[axis] - 1, lo[axis]),
+                            (hi[axis] + 1, hi[axis])):
             if face < 0 or face >= bricks[axis]:
                 continue
             ranges = [np.arange(max(lo[a] - 1, 0), min(hi[a] + 2, int(bricks[a]))) for a in range(3)]
-            ranges[axis] = np.array([face])
-            grid = np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 3)
-            out.update(map(tuple, grid.tolist()))
+            ranges[axis] = np.array([inner])
+            cand = np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 3)
+            # the grid's value at the candidate's voxels nearest the face, clamped into the grid's box
+            probe = np.clip(cand * BRICK - lead - offset + (BRICK // 2), 0, size - 1)
+            edge = probe.copy()
+            edge[:, axis] = 0 if inner == lo[axis] else size[axis] - 1
+            keep = _lookup(grid, np.zeros(3, np.int64), edge[:, 0], edge[:, 1], edge[:, 2]) != 0
+            cand[:, axis] = face
+            out.update(map(tuple, cand[keep].tolist()))
     return list(out)
 
 
