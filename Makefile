@@ -130,6 +130,17 @@ compare:
 	$(VENV_BENCH)/bin/python -m bench.compare_cli $(VOLUMES) --out $(COMPARE_OUT) \
 	    $$( [ -x $(PY) ] && echo --reader-python $(PY) ) $(COMPARE_ARGS)
 
+# make match-cycles: the material model beside Cycles on eight Blender scenes (bench/match_cycles.py): Volray's
+# error against Cycles' own noise, both times, and the samples Cycles needs to reach Volray's error, into
+# $(MATCH_OUT)/cycles-match.{json,md} and match_*.png; then the fire scene at 1920x1080, F12 and a viewport orbit
+# (bench/fire_engine.py: fire-engine.{json,md}).  It runs in .venv (bpy renders Cycles); about 20 minutes.
+MATCH_OUT ?= docs/results
+MATCH_ARGS ?=
+.PHONY: match-cycles
+match-cycles: setup
+	$(PY) -m bench.match_cycles --out $(MATCH_OUT) $(MATCH_ARGS)
+	$(PY) -m bench.fire_engine --out $(MATCH_OUT)
+
 # make test-intel: tests/test_intel_cpu.py in .venv-bench, the one environment with Intel's CPU runtime, where
 # its real-runtime half runs (.venv and .venv313 skip it: every variant on Intel against PoCL, at 1, 8 and 16
 # lanes).  Not in .ci/run, which does not build the bench's environment; run it after touching the kernels.
