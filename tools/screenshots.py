@@ -20,7 +20,8 @@ sys.path.insert(0, str(ROOT))
 from addon.core.measure.images import write_png
 
 #: screenshot -> docs picture (halved)
-PICTURES = {"gui/shot1.rgb": "viewport_rendered.png", "gui/shot2.rgb": "viewport_orbited.png"}
+PICTURES = {"gui/shot1.rgb": "viewport_rendered.png", "gui/shot2.rgb": "viewport_orbited.png",
+            "material/shot.rgb": "material_side_by_side.png"}
 #: screenshot -> (docs picture, the region file whose area is kept at full size)
 CROPS = {"gui/shot3.rgb": ("results_table.png", "gui/region3.json"),
          "gui/shot1.rgb": ("sidebar_panel.png", "gui/region1.json")}

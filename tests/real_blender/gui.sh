@@ -8,13 +8,8 @@ OUT="$1"
 VOLUME="$2"
 mkdir -p "$OUT"
 rm -f "$OUT"/step* "$OUT"/go* "$OUT"/failed "$OUT"/shot* "$OUT"/category "$OUT"/region*.json "$OUT"/log.txt
-export DISPLAY=:77
-Xvfb :77 -screen 0 1600x900x24 >/dev/null 2>&1 &
-XVFB=$!
-trap 'kill $BLENDER $XVFB 2>/dev/null' EXIT
-sleep 2
-blender --python /repo/tests/real_blender/viewport_scenario.py -- "$OUT" "$VOLUME" >"$OUT/blender.log" 2>&1 &
-BLENDER=$!
+. /repo/tests/real_blender/xvfb_blender.sh
+start_gui :77 /repo/tests/real_blender/viewport_scenario.py "$OUT" "$VOLUME"
 wait_for() {  # wait_for FILE SECONDS
     for _ in $(seq "$2"); do
         [ -f "$1" ] && return 0

@@ -252,3 +252,50 @@ def test_without_openvdb_the_import_names_the_package_to_install(installed):
     assert "Debian GNU/Linux" in refused, refused
     counts = next(line for line in done.splitlines() if line.startswith("OBJECTS")).split()[1:]
     assert counts[0] == counts[1], "a refused import leaves nothing behind"
+
+
+SMOKE = SHARED / "vdb" / "smoke1.vdb"
+
+
+def luminance(image: np.ndarray) -> np.ndarray:
+    return image[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+@pytest.mark.skipif(not SMOKE.exists(), reason="needs ../shared/data/vdb/smoke1.vdb")
+def test_a_smoke_vdb_with_its_material_looks_as_cycles_renders_it(installed):
+    # An artist's scene built with Blender's own importer, node-tree material, sun and world; F12 by both
+    # engines; the screen shows Volray's Rendered viewport beside Cycles' F12 (material_scenario.py).
+    fresh("material")
+    log = ok(chroot("bash", "/repo/tests/real_blender/material_gui.sh", "/out/material",
+                    "/shared/data/vdb/smoke1.vdb", timeout=500))
+    assert "failed" not in log and "engine VOLRAY, viewport RENDERED, image editor showing Cycles F12" in log, log
+    images = {}
+    for name in ("cycles", "volray"):
+        ok(chroot("blender", "-b", "--python", "/repo/tests/real_blender/exr_to_npy.py", "--",
+                  f"/out/material/{name}.exr", f"/out/material/{name}.npy"))
+        images[name] = np.load(OUT / "material" / f"{name}.npy")
+    cycles, volray = images["cycles"], images["volray"]
+    assert cycles.shape == volray.shape == (240, 320, 4)
+    world = luminance(cycles[:4, :4]).mean()  # a corner: the world's Background, in both
+    assert luminance(volray[:4, :4]).mean() == pytest.approx(world, rel=0.01)
+    smoke = np.abs(luminance(cycles) - world) > 0.02
+    assert 0.05 < smoke.mean() < 0.9, f"the smoke covers part of the frame ({smoke.mean():.3f})"
+    # Cycles at 128 samples is noisy: compare the images as a whole and blurred over 8x8 pixels
+    lum_c, lum_v = luminance(cycles), luminance(volray)
+    assert lum_v.mean() == pytest.approx(lum_c.mean(), rel=0.03), "the mean luminance agrees with Cycles'"
+    blur = lambda a: a.reshape(30, 8, 40, 8).mean(axis=(1, 3))
+    rel = np.sqrt(np.mean((blur(lum_v) - blur(lum_c)) ** 2)) / lum_c.mean()
+    assert rel < 0.08, f"blurred relative RMSE against Cycles {rel:.3f}"
+    seconds = {line.split("F12 ")[1].split(":")[0]: float(line.rsplit(": ", 1)[1].split()[0])
+               for line in log.splitlines() if "F12 " in line}
+    assert seconds["VOLRAY"] < seconds["CYCLES"], seconds
+    shot = rgb(OUT / "material" / "shot.rgb", 1600, 900).astype(np.int16)
+    regions = json.loads((OUT / "material" / "regions.json").read_text())
+    assert regions["image"]["x"] < regions["viewport"]["x"], "Cycles on the left, as docs/blender.md says"
+    for name in ("viewport", "image"):
+        r = regions[name]
+        crop = shot[r["y"] + 40:r["y"] + r["height"] - 40, r["x"] + 40:r["x"] + r["width"] - 40]
+        assert crop.std() > 12, f"the {name} shows the smoke (contrast {crop.std():.1f})"
+    blender_log = (OUT / "material" / "blender.log").read_text()
+    errors = [line for line in blender_log.splitlines() if "Traceback" in line or line.startswith("Error")]
+    assert errors == [], blender_log[-3000:]

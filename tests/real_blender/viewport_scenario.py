@@ -22,7 +22,6 @@ being clicked, kept current by a timer so the shell knows when a click found the
 import json
 import math
 import sys
-import time
 from pathlib import Path
 
 import bpy
@@ -31,19 +30,15 @@ ARGS = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 OUT = Path(ARGS[0] if ARGS else "/tmp/volray-gui")
 VOLUME = ARGS[1] if len(ARGS) > 1 else ""
 OUT.mkdir(parents=True, exist_ok=True)
-LOG = OUT / "log.txt"
 #: The area whose sidebar tab the watcher reports (the 3D View, then the same area as Image Editor).
 WATCHED = {"type": "VIEW_3D"}
 
 
-def log(text: str) -> None:
-    with LOG.open("a", encoding="utf-8") as fh:
-        fh.write(f"{time.strftime('%H:%M:%S')} {text}\n")
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender runs this file as a script
+from scenario_log import ScenarioLog
 
-
-def fail(step: str, exc: Exception) -> None:
-    log(f"{step} failed: {exc!r}")
-    (OUT / "failed").write_text(repr(exc))
+SCENARIO = ScenarioLog(OUT)
+log, fail = SCENARIO.log, SCENARIO.fail
 
 
 def main_area(kind: str):
