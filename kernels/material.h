@@ -35,7 +35,8 @@
  *   [1] floats: world radiance r, g, b; anisotropy g
  *   [2] floats: space factor (coefficients per local unit), world units per local unit, 1 / shadow cell
  *               along x, along y (the shadow volumes' grid points sit every cell index voxels)
- *   [3] ints:   ambient volume points x, y, z; the glow volume's offset (-1: none; the same points)
+ *   [3] ints:   ambient volume points x, y, z; the glow volume's offset (-1: none; the same points;
+ *               the ambient offset + 1 when both exist: then they are interleaved, two float4 a point)
  *   [4] floats: 1 / shadow cell along z, 1 / ambient cell x, y, z
  *   then 5 per light:
  *   [0] floats: position (local; a sun: towards it), kind (0 sun, 1 point, 2 spot, 3 area)
@@ -228,7 +229,9 @@ VR_INLINE vf m_finite(vf v) { return v == v && fabs(v) < INFINITY ? v : F0; }
  * limit dt where tau is below float's reach (its first terms: dt (1 - tau / 2)). */
 VR_INLINE vf m_segment(vf tau, float dt)
 {
-    return tau > 1e-4f ? -expm1(-tau) * (dt / (tau > 1e-4f ? tau : (vf)(1.0f))) : dt * (1.0f - 0.5f * tau);
+    vf thin = dt * (1.0f - 0.5f * tau);
+    if (!any_lane(MASK(tau > 1e-4f))) return thin;   /* the transparent samples: no expm1 to blend away */
+    return tau > 1e-4f ? -expm1(-tau) * (dt / (tau > 1e-4f ? tau : (vf)(1.0f))) : thin;
 }
 
 VR_INLINE Colour classify_packet(__global const float4 *lut, const Params *P, Sample s)
@@ -268,27 +271,34 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
     return k;
 }
 
-/* Trilinear read of a float4 volume of points (nx, ny, nz) at grid coordinates, clamped: a shadow's or
- * the world's optical depth, per colour, turned into its transmittance. */
-VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
-                        vf *r, vf *g, vf *b, int depth)
+/* Each lane's cell in a volume of points (nx, ny, nz) at grid coordinates, clamped: its first point,
+ * the steps to the next point along x, y and z (0 at the last), and its weights, lane by lane (the
+ * lighting volumes are read per lane: their records are float4 or float8). */
+typedef struct { uvi base, sx, sy, sz; uvf wx, wy, wz; } PointCell;
+
+VR_INLINE PointCell m_point_cell(int nx, int ny, int nz, vf qx, vf qy, vf qz)
 {
     qx = vmin(vmax(qx, F0), (vf)(nx - 1));
     qy = vmin(vmax(qy, F0), (vf)(ny - 1));
     qz = vmin(vmax(qz, F0), (vf)(nz - 1));
     vi ix = TO_VI(qx), iy = TO_VI(qy), iz = TO_VI(qz);
-    vf wx = qx - TO_VF(ix), wy = qy - TO_VF(iy), wz = qz - TO_VF(iz);
-    vi sx = ix + 1 < nx ? V1 : V0, sy = iy + 1 < ny ? (vi)(nx) : V0, sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
-    uvi base;
-    base.v = (iz * ny + iy) * nx + ix;
-    uvi ux, uy, uz;
-    ux.v = sx; uy.v = sy; uz.v = sz;
-    uvf fx, fy, fz;
-    fx.v = wx; fy.v = wy; fz.v = wz;
+    PointCell q;
+    q.wx.v = qx - TO_VF(ix); q.wy.v = qy - TO_VF(iy); q.wz.v = qz - TO_VF(iz);
+    q.sx.v = ix + 1 < nx ? V1 : V0; q.sy.v = iy + 1 < ny ? (vi)(nx) : V0; q.sz.v = iz + 1 < nz ? (vi)(nx * ny) : V0;
+    q.base.v = (iz * ny + iy) * nx + ix;
+    return q;
+}
+
+/* Trilinear read of a float4 volume of points (nx, ny, nz) at grid coordinates, clamped: a shadow's or
+ * the world's optical depth, per colour, turned into its transmittance. */
+VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
+                        vf *r, vf *g, vf *b, int depth)
+{
+    PointCell q = m_point_cell(nx, ny, nz, qx, qy, qz);
     float4 out[LANES];
     for (int l = 0; l < LANES; ++l) {
-        int i = base.a[l], ax = ux.a[l], ay = uy.a[l], az = uz.a[l];
-        float a = fx.a[l], bb = fy.a[l], cc = fz.a[l];
+        int i = q.base.a[l], ax = q.sx.a[l], ay = q.sy.a[l], az = q.sz.a[l];
+        float a = q.wx.a[l], bb = q.wy.a[l], cc = q.wz.a[l];
         float4 c00 = mix(grid[i], grid[i + ax], a), c10 = mix(grid[i + ay], grid[i + ay + ax], a);
         float4 c01 = mix(grid[i + az], grid[i + az + ax], a), c11 = mix(grid[i + az + ay], grid[i + az + ay + ax], a);
         out[l] = mix(mix(c00, c10, bb), mix(c01, c11, bb), cc);
@@ -301,6 +311,41 @@ VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf 
 #undef VOL_R
 #undef VOL_G
 #undef VOL_B
+}
+
+/* The world's occlusion and the volumes' glow of one volume, stored interleaved (the same points: a
+ * record of two float4 per point, what the host does when both exist) and read together: one index
+ * and weight per lane, one 32-byte load and one float8 blend per corner instead of two of each.  The
+ * occlusion is optical depth (its transmittance is taken after the read), the glow radiance. */
+VR_INLINE void m_volume_pair(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
+                             vf *ar, vf *ag, vf *ab, vf *er, vf *eg, vf *eb)
+{
+    PointCell q = m_point_cell(nx, ny, nz, qx, qy, qz);
+    __global const float *g = (__global const float *)grid;
+    float8 out[LANES];
+    for (int l = 0; l < LANES; ++l) {
+        int i = q.base.a[l], ax = q.sx.a[l], ay = q.sy.a[l], az = q.sz.a[l];
+        float a = q.wx.a[l], bb = q.wy.a[l], cc = q.wz.a[l];
+        float8 c00 = mix(vload8(i, g), vload8(i + ax, g), a);
+        float8 c10 = mix(vload8(i + ay, g), vload8(i + ay + ax, g), a);
+        float8 c01 = mix(vload8(i + az, g), vload8(i + az + ax, g), a);
+        float8 c11 = mix(vload8(i + az + ay, g), vload8(i + az + ay + ax, g), a);
+        out[l] = mix(mix(c00, c10, bb), mix(c01, c11, bb), cc);
+    }
+#define PAIR_0(l) out[l].s0
+#define PAIR_1(l) out[l].s1
+#define PAIR_2(l) out[l].s2
+#define PAIR_4(l) out[l].s4
+#define PAIR_5(l) out[l].s5
+#define PAIR_6(l) out[l].s6
+    *ar = exp(-LANE_VECTOR(vf, PAIR_0)); *ag = exp(-LANE_VECTOR(vf, PAIR_1)); *ab = exp(-LANE_VECTOR(vf, PAIR_2));
+    *er = LANE_VECTOR(vf, PAIR_4); *eg = LANE_VECTOR(vf, PAIR_5); *eb = LANE_VECTOR(vf, PAIR_6);
+#undef PAIR_0
+#undef PAIR_1
+#undef PAIR_2
+#undef PAIR_4
+#undef PAIR_5
+#undef PAIR_6
 }
 
 /* Henyey-Greenstein per steradian (Cycles: |g| < 1e-3 is isotropic). */
@@ -357,13 +402,19 @@ VR_INLINE Weight shade_material(Grid *G, const Params *P, __global const float4 
         lr += power.x * sr * ph; lg += power.y * sg * ph; lb += power.z * sb * ph;
     }
     float4 dims = M[3];
-    if (ambient >= 0) {
+    int glow = as_int(dims.w);
+    if (ambient >= 0 && glow == ambient + 1) {   /* both, interleaved: read together */
+        vf ar, ag, ab, er, eg, eb;
+        m_volume_pair(grids + ambient, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
+                      z * cells.w, &ar, &ag, &ab, &er, &eg, &eb);
+        lr += world.x * ar + er; lg += world.y * ag + eg; lb += world.z * ab + eb;
+        glow = -1;
+    } else if (ambient >= 0) {
         vf ar, ag, ab;
         m_volume(grids + ambient, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
                  z * cells.w, &ar, &ag, &ab, 1);
         lr += world.x * ar; lg += world.y * ag; lb += world.z * ab;
     }
-    int glow = as_int(dims.w);
     if (glow >= 0) {   /* the volumes' own light, scattered once (isotropically: its mean over directions) */
         vf er, eg, eb;
         m_volume(grids + glow, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,

@@ -11,8 +11,9 @@
  *
  * light: xyz towards a sun (world, unit) or a light's position (world); w: kind (0 sun, 1 point,
  * 2 spot, 3 area; -1 the world; -2 the volumes' glow: the emitted radiance arriving at the point,
- * averaged over the same 14 directions, stored as it is).  frames: per volume its world-to-local rows,
- * then local-to-world's.
+ * averaged over the same 14 directions, stored as it is).  out: the point's record at offset + stride
+ * times its index (stride 2 where a volume's occlusion and glow are interleaved).  frames: per volume
+ * its world-to-local rows, then local-to-world's.
  */
 #define LANES 1
 #include "lanes.h"
@@ -46,6 +47,20 @@ VR_INLINE float3 linear3(__global const float4 *rows, float3 d)
     return (float3)(dot(rows[0].xyz, d), dot(rows[1].xyz, d), dot(rows[2].xyz, d));
 }
 
+/* One ray from o in direction d (local, unit) as a packet of one lane, in index coordinates: what
+ * region_packet and skip_packet jump invisible bricks with. */
+VR_INLINE Packet ray_packet(const Params *P, float3 o, float3 d, float tnear, int n)
+{
+    Packet k;
+    k.ox = (o.x - P->origin.x) / P->spacing.x; k.oy = (o.y - P->origin.y) / P->spacing.y;
+    k.oz = (o.z - P->origin.z) / P->spacing.z;
+    k.dx = d.x / P->spacing.x; k.dy = d.y / P->spacing.y; k.dz = d.z / P->spacing.z;
+    k.ix = 1.0f / k.dx; k.iy = 1.0f / k.dy; k.iz = 1.0f / k.dz;
+    k.lx = -d.x; k.ly = -d.y; k.lz = -d.z;
+    k.t0 = tnear; k.n = n;
+    return k;
+}
+
 /* The optical depth, per colour, of one volume along a world ray from pw in direction dw (unit) for at
  * most `far` world units: the camera kernels' samples (t0 + (i + 1/2) dt), the last segment cut at the
  * end, invisible bricks jumped as empty space skipping jumps them. */
@@ -66,13 +81,7 @@ VR_INLINE float3 march(Grid *G, const Params *P, __global const float4 *lut, __g
     float dt = P->origin.w;
     int n = (int)ceil((tfar - tnear) / dt);
     n = VR_MIN(n, P->dims.w);
-    Packet k;
-    k.ox = (o.x - P->origin.x) / P->spacing.x; k.oy = (o.y - P->origin.y) / P->spacing.y;
-    k.oz = (o.z - P->origin.z) / P->spacing.z;
-    k.dx = d.x / P->spacing.x; k.dy = d.y / P->spacing.y; k.dz = d.z / P->spacing.z;
-    k.ix = 1.0f / k.dx; k.iy = 1.0f / k.dy; k.iz = 1.0f / k.dz;
-    k.lx = -d.x; k.ly = -d.y; k.lz = -d.z;
-    k.t0 = tnear; k.n = n;
+    Packet k = ray_packet(P, o, d, tnear, n);
     __global const float4 *M = lut + P->lead.w;
     float f = M[2].x;
     int id = m_int(M[0], 3);
@@ -96,7 +105,7 @@ VR_INLINE float3 march(Grid *G, const Params *P, __global const float4 *lut, __g
 
 /* The emitted radiance, per colour, reaching pw from direction dw through one volume: the camera's
  * compositing of emission and extinction, without scattering (one scattering of emission is what the
- * camera's shading adds with it). */
+ * camera's shading adds with it); invisible bricks (neither emission nor extinction) jumped. */
 VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __global const uchar *visible,
                       __global const float4 *w2l, float3 pw, float3 dw)
 {
@@ -114,11 +123,16 @@ VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __gl
     __global const float4 *M = lut + P->lead.w;
     float f = M[2].x;
     int id = m_int(M[0], 3);
-    float3 ox = (o - P->origin.xyz) / P->spacing.xyz, dx = d / P->spacing.xyz;
+    Packet k = ray_packet(P, o, d, tnear, n);
     for (int i = 0; i < n; ++i) {
         float t = tnear + ((float)i + 0.5f) * dt;
-        float3 q = ox + t * dx;
-        Sample s = sample_packet(G, P, q.x, q.y, q.z);
+        float x = k.ox + t * k.dx, y = k.oy + t * k.dy, z = k.oz + t * k.dz;
+        Region r;
+        if (region_packet(G, P, visible, x, y, z, &r) == 0) {   /* no emission, no extinction: jumped */
+            i = skip_packet(P, &k, &r, i, MASK(1)) - 1;
+            continue;
+        }
+        Sample s = sample_packet(G, P, x, y, z);
         Coef c = {F0, F0, F0, F0, F0, F0, F0, F0, F0};
         MATERIAL_EVAL(id, &s, &c);
         float seg = fmin(dt, tfar - (tnear + (float)i * dt));
@@ -135,7 +149,8 @@ VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __gl
 __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __global const float4 *lut,
                      __global const Params *volumes, const int count, __global const uchar *visible,
                      __global const float4 *frames, const int target, const float4 light, const int4 points,
-                     const float4 cell, __global float4 *out, const int offset)
+                     const float4 cell, __global float4 *out, const int offset,
+                     const int stride)
 {
     int i = get_global_id(0), j = get_global_id(1), kz = get_global_id(2);
     if (i >= points.x || j >= points.y || kz >= points.z) return;
@@ -160,7 +175,7 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
             float3 dw = (float3)(AMBIENT[a][0], AMBIENT[a][1], AMBIENT[a][2]);
             for (int v = 0; v < count; ++v) sum += glow(&G[v], &PV[v], lut, visible, frames + 6 * v, pw, dw);
         }
-        out[offset + (kz * points.y + j) * points.x + i] = (float4)(sum / 14.0f, 0.0f);
+        out[offset + stride * ((kz * points.y + j) * points.x + i)] = (float4)(sum / 14.0f, 0.0f);
         return;
     }
     for (int a = 0; a < ways; ++a) {
@@ -184,5 +199,5 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
     /* stored as optical depth: it varies nearly linearly between the points where the transmittance is
      * exponential, so the camera's trilinear reads of it err far less (exp is applied after the read) */
     float3 depth = -log(fmax(trans, (float3)(1e-30f)));
-    out[offset + (kz * points.y + j) * points.x + i] = (float4)(depth, 0.0f);
+    out[offset + stride * ((kz * points.y + j) * points.x + i)] = (float4)(depth, 0.0f);
 }

@@ -301,6 +301,41 @@ def test_f12_renders_the_material_lit_by_the_scene(clean_scene, modules, tmp_pat
     assert clear[0, 0, 3] == 0.0 and clear[..., 3].max() > 0.5
 
 
+def test_f12_renders_in_bands_with_progress_and_esc_keeps_what_was_rendered(clean_scene, modules, tmp_path,
+                                                                            monkeypatch):
+    """F12 renders in bands, progress rising to 1; Esc after the first band stops there: that band's
+    rows are the full render's, the others stay the world's colour."""
+    import bpy
+
+    scene = clean_scene
+    _fire_scene(bpy, modules, scene, tmp_path)
+    engine, frame_mod = modules("blender.engine"), modules("blender.frame")
+    monkeypatch.setattr(engine, "BAND_PIXELS", W * H // 4)  # four bands of this small image
+    windows, progress = [], []
+    real = frame_mod.render_frame
+
+    def counted(*args, **kwargs):
+        rendered = real(*args, **kwargs)
+        windows.append(kwargs.get("window"))
+        return rendered
+
+    cls = engine.VolrayRenderEngine
+    monkeypatch.setattr(frame_mod, "render_frame", counted)
+    monkeypatch.setattr(cls, "_progress", lambda self, value: progress.append(value))
+    whole = f12(bpy, scene, tmp_path, "whole")
+    assert [w[3] for w in windows] == [9, 9, 9, 9]
+    assert progress == sorted(progress) and progress[-1] == pytest.approx(1.0)
+    windows.clear()
+    monkeypatch.setattr(cls, "_stopped", lambda self: bool(windows))  # Esc once the first band is in
+    stopped = f12(bpy, scene, tmp_path, "stopped")
+    assert len(windows) == 1
+    top = windows[0][1] + windows[0][3]  # the first band: the top rows
+    np.testing.assert_allclose(stopped[:top], whole[:top], atol=1e-6)
+    world = np.broadcast_to(np.array((0.02, 0.02, 0.03), np.float32), stopped[top:, :, :3].shape)
+    np.testing.assert_allclose(stopped[top:, :, :3], world, atol=1e-6)
+    assert not np.allclose(whole[top:, :, :3], world, atol=1e-3)  # the later bands had the volume in them
+
+
 def test_f12_reports_what_the_translation_left_out(clean_scene, modules, tmp_path):
     import bpy
 

@@ -92,7 +92,7 @@ def stats_text(rendered, frame) -> str:
 #: F12 renders in up to this many horizontal bands, so Esc stops between them and the image fills in;
 #: an image of fewer than BAND_PIXELS pixels per band renders in fewer (a band has a fixed cost).
 BANDS = 4
-BAND_PIXELS = 250_000
+BAND_PIXELS = 1_000_000
 
 
 class VolrayRenderEngine(bpy.types.RenderEngine):
@@ -127,9 +127,8 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
         x0, y0, x1, y1 = window or (0, 0, width, height)
         back = background(scene)
         out = self.begin_result(0, 0, x1 - x0, y1 - y0)
-        pixels = np.zeros(((y1 - y0) * (x1 - x0), 4), np.float32)  # the world's colour until a band lands
-        if back is not None:
-            pixels[:, :3], pixels[:, 3] = back, 1.0
+        pixels = np.empty(((y1 - y0) * (x1 - x0), 4), np.float32)  # the world's colour until a band lands
+        pixels[:] = (*back, 1.0) if back is not None else 0.0  # one whole-pixel fill (not a strided one per part)
         pixels = pixels.reshape(-1)
         out.layers[0].passes["Combined"].rect.foreach_set(pixels)
         rendered, frame = None, None
@@ -139,7 +138,7 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
 
             def progress(stage, done, total):
                 self.update_stats("", f"Volray: {stage} {done} of {total}")
-                self.update_progress(0.3 * done / max(1, total))
+                self._progress(0.3 * done / max(1, total))
                 shown[0] = 0.3
 
             job = prepare(depsgraph, width, height)
@@ -147,11 +146,11 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
             count = max(1, min(BANDS, (x1 - x0) * (y1 - y0) // BAND_PIXELS))
             bands = _bands(x0, height - y1, x1 - x0, y1 - y0, count) if not frame.empty else []
             for n, band in enumerate(bands):
-                if self.test_break():
+                if self._stopped():
                     break
                 self.update_stats("", f"Volray: rendering band {n + 1} of {len(bands)}")
                 rendered = render_frame(job.renderer, frame, job.lighting, job.camera, job.settings, job.variant,
-                                        window=band, progress=progress, stop=self.test_break)
+                                        window=band, progress=progress, stop=self._stopped)
                 if rendered is None:
                     break
                 bx, by, bw, bh = band
@@ -163,12 +162,12 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
                 pixels[first * bw * 4:(first + bh) * bw * 4] = rows
                 out.layers[0].passes["Combined"].rect.foreach_set(pixels)
                 self.update_result(out)
-                self.update_progress(shown[0] + (1.0 - shown[0]) * (n + 1) / len(bands))
+                self._progress(shown[0] + (1.0 - shown[0]) * (n + 1) / len(bands))
             if frame is not None:
                 self.update_stats("", stats_text(rendered, frame))
                 for line in frame.left_out + frame.notes + _notes(rendered):
                     self.report({"WARNING"}, line)
-                if self.test_break():
+                if self._stopped():
                     self.report({"INFO"}, "Volray: stopped; the bands rendered so far are kept")
         except VolrayError as exc:
             self.report({"ERROR"}, str(exc).splitlines()[0])
@@ -176,6 +175,14 @@ class VolrayRenderEngine(bpy.types.RenderEngine):
                 pixels = to_result(np.zeros((height, width, 4), np.float32), window, back)
                 out.layers[0].passes["Combined"].rect.foreach_set(pixels)
         self.end_result(out)
+
+    # F12's two questions to Blender, in one place each (Python methods: RNA's own can't be replaced in tests)
+    def _stopped(self) -> bool:
+        """Whether the user pressed Esc."""
+        return bool(self.test_break())
+
+    def _progress(self, value: float) -> None:
+        self.update_progress(value)
 
     # --------------------------------------------------------------- viewport
     def view_update(self, context, depsgraph) -> None:

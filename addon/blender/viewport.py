@@ -71,7 +71,7 @@ def render_job(renderer, cache, job: Job, level: str):
 
     Material volumes are shown over the world's colour (what F12 renders), transfer-function volumes
     over the viewport's own background, as before."""
-    from .frame import load, render_frame
+    from .frame import load, over_world, render_frame
 
     width, height = (job.width, job.height) if level == "refined" else coarse_size(job.width, job.height)
     settings = job.settings.with_(width=width, height=height,
@@ -82,8 +82,7 @@ def render_job(renderer, cache, job: Job, level: str):
     rendered = render_frame(renderer, frame, job.lighting, job.camera, settings, job.variant)
     if rendered is not None and rendered.transmittance is not None and job.back is not None:
         image = rendered.image.copy()
-        image[..., :3] += rendered.transmittance * np.asarray(job.back, np.float32)
-        image[..., 3] = 1.0
+        over_world(image, rendered.transmittance, job.back)
         rendered.image = image
     return rendered, frame
 

@@ -378,16 +378,16 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
         for i, light in enumerate(lights):
             if light.shadow:
                 dims, cell = grid_points(ch.shape_xyz, SHADOW_POINTS)
-                plan.append((v, i, light, dims, cell, total))
+                plan.append((v, i, light, dims, cell, total, 1))
                 total += int(np.prod(dims))
-        if lighting.world.lights:
-            dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
-            plan.append((v, -1, None, dims, cell, total))
-            total += int(np.prod(dims))
-        if emitting and packed.items[v].material.scatters:  # the volumes' own light, scattered once
-            dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
-            plan.append((v, -2, None, dims, cell, total))
-            total += int(np.prod(dims))
+        # the world's occlusion and the glow share their points; where both exist they are interleaved
+        # (a record of two float4 per point), so the camera's kernels read them with one load per corner
+        kinds = ([-1] if lighting.world.lights else []) + \
+            ([-2] if emitting and packed.items[v].material.scatters else [])  # the glow: own light, scattered once
+        dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
+        for n, kind in enumerate(kinds):
+            plan.append((v, kind, None, dims, cell, total + n, len(kinds)))
+        total += len(kinds) * int(np.prod(dims))
     info = {"volumes": len(plan), "points": total, "build_s": 0.0, "reused": False,
             "shadow_points": SHADOW_POINTS, "ambient_points": AMBIENT_POINTS, "bytes": total * 16}
     entries = [{"cell": grid_points(ch.shape_xyz, SHADOW_POINTS)[1]} for ch in packed.channels]
@@ -404,7 +404,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
                                       {"MAX_VOLUMES": MAX_VOLUMES}), kernel_name="shadow",
                                       prelude=packed.prelude)
         b = packed.buffers
-        for n, (v, i, light, dims, cell, offset) in enumerate(plan):
+        for n, (v, i, light, dims, cell, offset, stride) in enumerate(plan):
             if stop is not None and stop():
                 return None
             if light is None:
@@ -416,7 +416,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
             built.kernel.set_args(b["vol"], b["index"], table_buf, params_buf, np.int32(len(packed.items)),
                                   b["visible"], b["frames"], np.int32(v), code,
                                   np.array([*dims, 0], np.int32), np.array([*cell, 0], np.float32), out,
-                                  np.int32(offset))
+                                  np.int32(offset), np.int32(stride))
             # an explicit work-group (PoCL 3.0's own choice crashed on some 3-D shapes), whole groups
             local = SHADOW_GROUP
             size = tuple(-(-d // g) * g for d, g in zip(dims, local))
@@ -572,9 +572,10 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
         args = (b["vol"], b["index"], table_buf, params[0], b["visible"], out_buf, count_buf, shadow_buf)
         global_size = renderer._global_size(rw, rh, local)
     # the image (premultiplied, clear) and the transmittance (1); the kernel writes only the rect's pixels, so
-    # only its rows are cleared on the device and read back (an F12 band is a quarter of the frame)
+    # only its rows are cleared on the device and read back (an F12 band is part of the frame)
     image = np.zeros((height, width, 4), dtype=np.float32)  # untouched pages cost nothing: bands stay cheap
-    through = np.ones((height, width, 3), dtype=np.float32)
+    # the transmittance plane is read straight into its rows: (H, W, 4), the fourth unused, seen as (H, W, 3)
+    through = np.ones((height, width, 4), dtype=np.float32)
     counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
     plane, row = width * height * 16, width * 16
     try:
@@ -587,13 +588,11 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
             kernel_s = launch(cl, renderer.queue, built.kernel, global_size, local)
             cl.enqueue_copy(renderer.queue, counts, count_buf)
             cl.enqueue_copy(renderer.queue, image[_y0:_y0 + rh], out_buf, src_offset=_y0 * row)
-            rows = np.empty((rh, width, 4), dtype=np.float32)
-            cl.enqueue_copy(renderer.queue, rows, out_buf, src_offset=plane + _y0 * row)
-            through[_y0:_y0 + rh] = rows[..., :3]
+            cl.enqueue_copy(renderer.queue, through[_y0:_y0 + rh], out_buf, src_offset=plane + _y0 * row)
         renderer.queue.finish()
     except cl.Error as exc:
         raise DeviceError(f"the OpenCL device failed while rendering ({exc}); pick another device") from None
-    totals = counts.reshape(-1, 4).astype(np.int64).sum(axis=0) if rw and rh else np.zeros(4, np.int64)
+    totals = counts.reshape(-1, 4).sum(axis=0, dtype=np.int64) if rw and rh else np.zeros(4, np.int64)
     counters = {"samples_taken": int(totals[0]), "samples_shaded": int(totals[1]), "bricks_skipped": int(totals[2]),
                 "rays_terminated": int(totals[3]), "rays_launched": int(rw * rh), "volumes": len(items),
                 "bricks_visible": int(sum(int(np.count_nonzero(s)) for s in packed.visible)),
@@ -610,7 +609,7 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
                         kernel_s=kernel_s, wall_s=time.perf_counter() - t_start, device=renderer.info["name"],
                         build_options=list(built.options), storage=storage, rect=rect, layout=layout, notes=notes,
                         auto={"variant": variant, "reasons": [auto_note]} if auto_note else None,
-                        transmittance=through,
+                        transmittance=through[..., :3],
                         material={"model": "material", "materials": [item.material.describe() for item in items],
                        "lighting": lighting.describe(), "shadows": shadow_info, "code_hash": packed.prelude_hash,
                                   "channels": {item.name: names for item, names in zip(items, packed.names)}})
