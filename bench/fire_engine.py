@@ -33,7 +33,7 @@ import numpy as np
 SIZE = (1920, 1080)
 ORBIT_DEG = 10.0
 ORBIT_STEPS = 7
-REPEATS = 4
+REPEATS = 8
 SETTINGS = {"defaults": {"engine_variant": "AUTO", "step": 0.5, "ert_threshold": 0.98},
             "match-cycles": {"engine_variant": "AUTO", "step": 0.25, "ert_threshold": 0.999}}
 
