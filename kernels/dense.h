@@ -36,33 +36,16 @@ VR_INLINE Grid grid_init(__global const VOXEL_T *vol, __global const int *index,
     return g;
 }
 
-/* The cell of a clamp-to-edge trilinear read (see sample_at): the index of its lower corner,
- * the strides to the other corners (0 at the box's last voxel) and the weights. */
-typedef struct { vi b, sx, sy, sz; vf wx, wy, wz; } Cell;
-
+/* The cell of a clamp-to-edge trilinear read (see sample_at) in the box: lanes.h's point_cell. */
 VR_INLINE Cell cell_packet(const Params *P, vf x, vf y, vf z)
 {
-    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
-    x = vmin(vmax(x, F0), (vf)(nx - 1));
-    y = vmin(vmax(y, F0), (vf)(ny - 1));
-    z = vmin(vmax(z, F0), (vf)(nz - 1));
-    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    Cell c;
-    c.wx = x - TO_VF(ix); c.wy = y - TO_VF(iy); c.wz = z - TO_VF(iz);
-    c.sx = ix + 1 < nx ? V1 : V0;
-    c.sy = iy + 1 < ny ? (vi)(nx) : V0;
-    c.sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
-    c.b = (iz * ny + iy) * nx + ix;
-    return c;
+    return point_cell(P->dims.x, P->dims.y, P->dims.z, x, y, z);
 }
 
-/* Trilinear blend of eight corner values (x first, then y, then z: sample_at's order). */
-VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c011, vf c111, const Cell *q)
+/* The material model's cell of every grid at the lanes' points (material.h): the box's. */
+VR_INLINE Cell sample_cell(const Grid *G, const Params *P, vf x, vf y, vf z)
 {
-    vf c00 = c000 + (c100 - c000) * q->wx, c10 = c010 + (c110 - c010) * q->wx;
-    vf c01 = c001 + (c101 - c001) * q->wx, c11 = c011 + (c111 - c011) * q->wx;
-    vf c0 = c00 + (c10 - c00) * q->wy, c1 = c01 + (c11 - c01) * q->wy;
-    return c0 + (c1 - c0) * q->wz;
+    return cell_packet(P, x, y, z);
 }
 
 /* A vector of every lane's 8-byte record (x | y << 16, z | w << 16 on a little-endian device), built

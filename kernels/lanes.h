@@ -191,6 +191,36 @@ VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
 #undef GATHER_LANE
 }
 
+/* The cell of a clamp-to-edge trilinear read: the index of its lower corner, the strides to the
+ * other corners and the weights.  point_cell fills it for a grid of nx x ny x nz points (x fastest;
+ * a stride is 0 at the last point): the dense box's voxels and the material model's lighting volumes;
+ * sparse.h's slot_cell for a slot of the atlas. */
+typedef struct { vi b, sx, sy, sz; vf wx, wy, wz; } Cell;
+
+VR_INLINE Cell point_cell(int nx, int ny, int nz, vf x, vf y, vf z)
+{
+    x = vmin(vmax(x, F0), (vf)(nx - 1));
+    y = vmin(vmax(y, F0), (vf)(ny - 1));
+    z = vmin(vmax(z, F0), (vf)(nz - 1));
+    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
+    Cell c;
+    c.wx = x - TO_VF(ix); c.wy = y - TO_VF(iy); c.wz = z - TO_VF(iz);
+    c.sx = ix + 1 < nx ? V1 : V0;
+    c.sy = iy + 1 < ny ? (vi)(nx) : V0;
+    c.sz = iz + 1 < nz ? (vi)(nx * ny) : V0;
+    c.b = (iz * ny + iy) * nx + ix;
+    return c;
+}
+
+/* Trilinear blend of eight corner values (x first, then y, then z: sample_at's order). */
+VR_INLINE vf trilerp(vf c000, vf c100, vf c010, vf c110, vf c001, vf c101, vf c011, vf c111, const Cell *q)
+{
+    vf c00 = c000 + (c100 - c000) * q->wx, c10 = c010 + (c110 - c010) * q->wx;
+    vf c01 = c001 + (c101 - c001) * q->wx, c11 = c011 + (c111 - c011) * q->wx;
+    vf c0 = c00 + (c10 - c00) * q->wy, c1 = c01 + (c11 - c01) * q->wy;
+    return c0 + (c1 - c0) * q->wz;
+}
+
 /* Where the voxels are: the dense box or the sparse atlas.  Each header defines
  * Grid, sample_packet (the trilinear read) and region_packet (the region a point
  * lies in for empty space skipping, and whether it is visible). */

@@ -170,39 +170,19 @@ typedef struct { vf sr, sg, sb, ar, ag, ab, er, eg, eb; } Coef;
 VR_INLINE int m_int(float4 v, int k) { return k == 0 ? as_int(v.x) : k == 1 ? as_int(v.y) : k == 2 ? as_int(v.z) : as_int(v.w); }
 
 /* Every channel's trilinear value at the lanes' points, from one cell: the layout's clamp and corner
- * addressing (dense.h's cell_packet; sparse.h's slot of floor(p)), then the same eight corners of
- * each channel, a channel stride apart. */
+ * addressing (the layout's sample_cell: dense.h's box, sparse.h's slot of floor(p)), then the same
+ * eight corners of each channel, a channel stride apart. */
 VR_INLINE Sample sample_channels(Grid *G, const Params *P, __global const float4 *M, vf x, vf y, vf z)
 {
     int stride = m_int(M[P->lead.w], 2);
-#if LAYOUT_SPARSE
-    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
-    x = vmin(vmax(x, F0), (vf)(nx - 1));
-    y = vmin(vmax(y, F0), (vf)(ny - 1));
-    z = vmin(vmax(z, F0), (vf)(nz - 1));
-    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    vf wx = x - TO_VF(ix), wy = y - TO_VF(iy), wz = z - TO_VF(iz);
-    vi gx = ix + P->lead.x, gy = iy + P->lead.y, gz = iz + P->lead.z;
-    vi uniform;
-    vi slot = slot_packet(G, P, gx, gy, gz, &uniform);
-    vi b = slot * 729 + ((gx & 7) * 9 + (gy & 7)) * 9 + (gz & 7);
-    vi sx = (vi)(81), sy = (vi)(9), sz = (vi)(1);
-#else
-    Cell q = cell_packet(P, x, y, z);
+    Cell q = sample_cell(G, P, x, y, z);
     vi b = q.b, sx = q.sx, sy = q.sy, sz = q.sz;
-    vf wx = q.wx, wy = q.wy, wz = q.wz;
-#endif
     Sample s;
     for (int c = 0; c < MATERIAL_CHANNELS; ++c) {
         __global const VOXEL_T *v = G->vol + (size_t)c * (size_t)stride;
-        vf c000 = gather(v, P, b), c100 = gather(v, P, b + sx);
-        vf c010 = gather(v, P, b + sy), c110 = gather(v, P, b + sy + sx);
-        vf c001 = gather(v, P, b + sz), c101 = gather(v, P, b + sz + sx);
-        vf c011 = gather(v, P, b + sz + sy), c111 = gather(v, P, b + sz + sy + sx);
-        vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
-        vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
-        vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
-        s.c[c] = c0 + (c1 - c0) * wz;
+        s.c[c] = trilerp(gather(v, P, b), gather(v, P, b + sx), gather(v, P, b + sy), gather(v, P, b + sy + sx),
+                         gather(v, P, b + sz), gather(v, P, b + sz + sx), gather(v, P, b + sz + sy),
+                         gather(v, P, b + sz + sy + sx), &q);
     }
     return s;
 }
@@ -271,21 +251,16 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
     return k;
 }
 
-/* Each lane's cell in a volume of points (nx, ny, nz) at grid coordinates, clamped: its first point,
- * the steps to the next point along x, y and z (0 at the last), and its weights, lane by lane (the
- * lighting volumes are read per lane: their records are float4 or float8). */
+/* lanes.h's point_cell of a lighting volume, lane by lane (its records are float4 or float8, read per
+ * lane). */
 typedef struct { uvi base, sx, sy, sz; uvf wx, wy, wz; } PointCell;
 
 VR_INLINE PointCell m_point_cell(int nx, int ny, int nz, vf qx, vf qy, vf qz)
 {
-    qx = vmin(vmax(qx, F0), (vf)(nx - 1));
-    qy = vmin(vmax(qy, F0), (vf)(ny - 1));
-    qz = vmin(vmax(qz, F0), (vf)(nz - 1));
-    vi ix = TO_VI(qx), iy = TO_VI(qy), iz = TO_VI(qz);
+    Cell c = point_cell(nx, ny, nz, qx, qy, qz);
     PointCell q;
-    q.wx.v = qx - TO_VF(ix); q.wy.v = qy - TO_VF(iy); q.wz.v = qz - TO_VF(iz);
-    q.sx.v = ix + 1 < nx ? V1 : V0; q.sy.v = iy + 1 < ny ? (vi)(nx) : V0; q.sz.v = iz + 1 < nz ? (vi)(nx * ny) : V0;
-    q.base.v = (iz * ny + iy) * nx + ix;
+    q.base.v = c.b; q.sx.v = c.sx; q.sy.v = c.sy; q.sz.v = c.sz;
+    q.wx.v = c.wx; q.wy.v = c.wy; q.wz.v = c.wz;
     return q;
 }
 

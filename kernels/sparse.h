@@ -61,29 +61,41 @@ VR_INLINE vi slot_packet(const Grid *G, const Params *P, vi gx, vi gy, vi gz, vi
 }
 
 /* Clamp-to-edge trilinear read of a packet of points: the same clamp, weights and
- * arithmetic as dense.h, the corners read from the slot of floor(p).  Stored voxels
- * beyond the box hold the nearest box voxel, so no edge stride is needed. */
-VR_INLINE vf sample_packet(const Grid *G, const Params *P, vf x, vf y, vf z)
+ * arithmetic as dense.h, the corners read from the slot of floor(p) (slot_cell).  Stored
+ * voxels beyond the box hold the nearest box voxel, so no edge stride is needed. */
+VR_INLINE Cell slot_cell(const Grid *G, const Params *P, vf x, vf y, vf z)
 {
     int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
     x = vmin(vmax(x, F0), (vf)(nx - 1));
     y = vmin(vmax(y, F0), (vf)(ny - 1));
     z = vmin(vmax(z, F0), (vf)(nz - 1));
     vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    vf wx = x - TO_VF(ix), wy = y - TO_VF(iy), wz = z - TO_VF(iz);
+    Cell q;
+    q.wx = x - TO_VF(ix); q.wy = y - TO_VF(iy); q.wz = z - TO_VF(iz);
     vi gx = ix + P->lead.x, gy = iy + P->lead.y, gz = iz + P->lead.z;
     vi uniform;
     vi slot = slot_packet(G, P, gx, gy, gz, &uniform);
+    q.b = slot * 729 + ((gx & 7) * 9 + (gy & 7)) * 9 + (gz & 7);
+    q.sx = (vi)(81); q.sy = (vi)(9); q.sz = (vi)(1);   /* the strides in a slot */
+    return q;
+}
+
+VR_INLINE vf sample_packet(const Grid *G, const Params *P, vf x, vf y, vf z)
+{
+    Cell q = slot_cell(G, P, x, y, z);
     __global const VOXEL_T *vol = G->vol;
-    vi b = slot * 729 + ((gx & 7) * 9 + (gy & 7)) * 9 + (gz & 7);   /* strides in a slot: x 81, y 9, z 1 */
+    vi b = q.b;
     vf c000 = gather(vol, P, b), c100 = gather(vol, P, b + 81);
     vf c010 = gather(vol, P, b + 9), c110 = gather(vol, P, b + 90);
     vf c001 = gather(vol, P, b + 1), c101 = gather(vol, P, b + 82);
     vf c011 = gather(vol, P, b + 10), c111 = gather(vol, P, b + 91);
-    vf c00 = c000 + (c100 - c000) * wx, c10 = c010 + (c110 - c010) * wx;
-    vf c01 = c001 + (c101 - c001) * wx, c11 = c011 + (c111 - c011) * wx;
-    vf c0 = c00 + (c10 - c00) * wy, c1 = c01 + (c11 - c01) * wy;
-    return FINISH_UNIT(c0 + (c1 - c0) * wz, P);
+    return FINISH_UNIT(trilerp(c000, c100, c010, c110, c001, c101, c011, c111, &q), P);
+}
+
+/* The material model's cell of every grid at the lanes' points (material.h): the slot's. */
+VR_INLINE Cell sample_cell(const Grid *G, const Params *P, vf x, vf y, vf z)
+{
+    return slot_cell(G, P, x, y, z);
 }
 
 /* Gradient per smallest voxel by central differences: six trilinear reads (docs/model.md, "Shading"). */
