@@ -1,8 +1,8 @@
 """Shared test setup: a private Blender user folder, the project on ``sys.path``, Blender fixtures.
 
 ``bpy`` is imported only inside the fixtures, so tests of ``addon.core`` run in any Python.
-Blender tests take ``blender`` (the extension enabled once per session from this source tree)
-or ``clean_scene`` (an empty scene per test).
+Blender tests take ``blender`` (the extension enabled once per session from this source tree),
+``clean_scene`` (an empty scene per test) and ``modules`` (the extension's own modules by name).
 """
 
 from __future__ import annotations
@@ -106,3 +106,15 @@ def clean_scene(blender: str):
     bpy.ops.wm.read_homefile(use_empty=True)
     assert blender in bpy.context.preferences.addons, "resetting the file disabled the extension"
     yield bpy.context.scene
+
+
+@pytest.fixture
+def modules(blender: str):
+    """``modules("core.render")``: the extension's own modules (the package Blender imported, not the
+    top-level ``addon``), so a test reaches the objects Blender's operators and engine use."""
+    import importlib
+
+    def get(name: str):
+        return importlib.import_module(f"{blender}.addon.{name}")
+
+    return get

@@ -9,7 +9,6 @@ frame coordinates in 0..1 (y up) and must agree.
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
@@ -18,16 +17,6 @@ import pytest
 pytestmark = pytest.mark.blender
 
 W, H = 40, 24  # a non-square frame; the portrait cases swap it
-
-
-@pytest.fixture
-def modules(blender):
-    """The extension's own modules (the package Blender imported, not the top-level ``addon``)."""
-
-    def get(name):
-        return importlib.import_module(f"{blender}.addon.{name}")
-
-    return get
 
 
 @pytest.fixture

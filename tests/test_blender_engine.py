@@ -7,7 +7,6 @@ a user gets on disk.
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
@@ -16,14 +15,6 @@ import pytest
 pytestmark = pytest.mark.blender
 
 W, H = 48, 32
-
-
-@pytest.fixture
-def modules(blender):
-    def get(name):
-        return importlib.import_module(f"{blender}.addon.{name}")
-
-    return get
 
 
 def shell_file(tmp_path, name="shell", n=24, radius=8.0, value=200):

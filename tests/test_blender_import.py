@@ -8,7 +8,6 @@ at ``tmp_path``, so "no cache file written" can be checked by listing it.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import os
 import shutil
 from pathlib import Path
@@ -54,14 +53,6 @@ def cache(blender, clean_scene, tmp_path):
     prefs.cache_dir = str(folder)
     yield folder
     prefs.cache_dir = ""
-
-
-@pytest.fixture
-def modules(blender):
-    def get(name):
-        return importlib.import_module(f"{blender}.addon.{name}")
-
-    return get
 
 
 def import_ok(bpy, path, **kwargs):

@@ -7,7 +7,6 @@ artist's fire VDB would; materials are built node by node as an artist builds th
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
@@ -15,14 +14,6 @@ import pytest
 
 pytestmark = pytest.mark.blender
 W, H = 48, 36
-
-
-@pytest.fixture
-def modules(blender):
-    def get(name):
-        return importlib.import_module(f"{blender}.addon.{name}")
-
-    return get
 
 
 def fire_file(modules, folder, n: int = 24, voxel: float = 0.1):

@@ -229,6 +229,19 @@ def test_skipping_changes_nothing_but_the_work(renderer, smoke_reference):
     assert ess.counters["samples_taken"] < base.counters["samples_taken"]
 
 
+def test_a_volume_whose_transform_is_not_a_finite_similarity_is_refused():
+    """As a transfer-function volume's is (scene.local_frame): one clear line, before any render."""
+    from addon.core.errors import CameraError
+
+    mat = M.finish(M.volume_absorption(const(0.5), Grid("density")))
+    bad = np.eye(4)
+    bad[0, 3] = np.nan
+    with pytest.raises(CameraError, match="volume 'nan': its transform must be a finite 4x4 matrix"):
+        MaterialItem(cube(4), mat, bad, "nan")
+    with pytest.raises(CameraError, match="non-uniform scale"):
+        MaterialItem(cube(4), mat, np.diag([1.0, 2.0, 1.0, 1.0]), "squashed")
+
+
 def test_shadow_volumes_are_built_once_and_an_orbit_reuses_them(renderer):
     stack, mat, lighting = _smoke()
     settings = RenderSettings(width=8, height=8, step=1.0)

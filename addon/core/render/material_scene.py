@@ -48,10 +48,11 @@ from .renderer import (
     RenderResult,
     clip_footprint,
     cut_box,
+    enclose,
     intersect,
     make_params,
 )
-from .scene import similarity_scale
+from .scene import local_frame
 from .settings import AUTO, RenderSettings, check_variant
 
 #: Points of a shadow volume along the box's longest edge (fewer where the volume has fewer voxels).
@@ -93,8 +94,7 @@ class MaterialItem:
     name: str = ""
 
     def __post_init__(self) -> None:
-        self.world_to_local = np.asarray(self.world_to_local, dtype=np.float64)
-        self.world_per_local = 1.0 / similarity_scale(self.world_to_local, f"the volume '{self.name}'")
+        self.world_to_local, self.world_per_local = local_frame(self.world_to_local, self.name)
         # the terms Cycles averages per voxel become grids here, so kernels and reference read the same
         self.material, self.grids = split_per_voxel(self.material, self.grids)
 
@@ -530,13 +530,7 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
     views = [ch.index_volume() if layout == "sparse" else ch for ch in packed.channels]
     rects = [clip_footprint(b, v, clip) for b, v, clip in zip(bases, views, clips)] if renderer.footprint else \
         [(0, 0, settings.width, settings.height)]
-    rects = [r for r in rects if r[2] and r[3]]
-    if rects:
-        x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
-        x1, y1 = max(r[0] + r[2] for r in rects), max(r[1] + r[3] for r in rects)
-        rect = (x0, y0, x1 - x0, y1 - y0)
-    else:
-        rect = (0, 0, 0, 0)
+    rect = enclose(rects)
     if window is not None:
         rect = intersect(rect, window)
     params = _params(packed, bases, settings, rect, clips)

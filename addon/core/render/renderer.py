@@ -274,6 +274,17 @@ def intersect(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tup
     return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else (0, 0, 0, 0)
 
 
+def enclose(rects) -> tuple[int, int, int, int]:
+    """The smallest pixel rectangle ``(x0, y0, w, h)`` holding every non-empty one of ``rects``;
+    ``(0, 0, 0, 0)`` when there is none (every volume off screen)."""
+    rects = [r for r in rects if r[2] and r[3]]
+    if not rects:
+        return (0, 0, 0, 0)
+    x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
+    x1, y1 = max(r[0] + r[2] for r in rects), max(r[1] + r[3] for r in rects)
+    return (x0, y0, x1 - x0, y1 - y0)
+
+
 def cut_box(box, enabled: bool):
     """The box rays are cut to (index coordinates): ``None`` for the whole box when the cut is off,
     :data:`NOTHING_VISIBLE` when ``box`` (:func:`~..volumes.bricks.visible_box`) is ``None``, else ``box``."""

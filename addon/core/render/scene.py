@@ -48,6 +48,16 @@ def similarity_scale(matrix, what: str) -> float:
     return float(np.sqrt(s2))
 
 
+def local_frame(world_to_local, name: str) -> tuple[np.ndarray, float]:
+    """The world-to-local matrix of the volume ``name`` as float64, and the world units per local unit;
+    :class:`CameraError` unless it is a finite 4x4 similarity."""
+    world_to_local = np.asarray(world_to_local, dtype=np.float64)
+    if world_to_local.shape != (4, 4) or not np.isfinite(world_to_local).all():
+        raise CameraError(f"volume '{name}': its transform must be a finite 4x4 matrix")
+    # local = world_to_local @ world: one local unit is 1 / scale world units
+    return world_to_local, 1.0 / similarity_scale(world_to_local, f"the volume '{name}'")
+
+
 @dataclass
 class SceneItem:
     """One volume of a scene.
@@ -70,11 +80,7 @@ class SceneItem:
     name: str = ""
 
     def __post_init__(self) -> None:
-        self.world_to_local = np.asarray(self.world_to_local, dtype=np.float64)
-        if self.world_to_local.shape != (4, 4) or not np.isfinite(self.world_to_local).all():
-            raise CameraError(f"volume '{self.name or self.volume.name}': its transform must be a finite 4x4 matrix")
-        # local = world_to_local @ world: one local unit is 1 / scale world units
-        self.world_per_local = 1.0 / similarity_scale(self.world_to_local, f"the volume '{self.name or self.volume.name}'")
+        self.world_to_local, self.world_per_local = local_frame(self.world_to_local, self.name or self.volume.name)
 
     def local_camera(self, camera):
         """The scene camera in this volume's frame."""

@@ -18,7 +18,7 @@ from ..look.transfer import LUT_SIZE
 from ..opencl.programs import launch
 from ..volumes.bricks import device_value_error, slot_ranges, visible_bricks
 from ..volumes.sparse import from_dense
-from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, clip_footprint, cut_box, intersect, make_params
+from .renderer import MAX_SLOTS, PARAMS_DTYPE, RenderResult, clip_footprint, cut_box, enclose, intersect, make_params
 from .scene import SceneItem
 from .settings import RenderSettings
 
@@ -103,13 +103,7 @@ def render_scene(renderer, items: list[SceneItem], camera, settings: RenderSetti
     bases = [item.local_camera(camera).basis(settings.width, settings.height) for item in items]
     clips = [cut_box(box, renderer.visible_box) for box in packed["boxes"]]  # each volume's visible bricks' box
     rects = [clip_footprint(b, v, clip) for b, v, clip in zip(bases, packed["bricks"], clips)]
-    rects = [r for r in rects if r[2] and r[3]]
-    if rects:
-        x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
-        x1, y1 = max(r[0] + r[2] for r in rects), max(r[1] + r[3] for r in rects)
-        rect = (x0, y0, x1 - x0, y1 - y0)
-    else:
-        rect = (0, 0, 0, 0)
+    rect = enclose(rects)
     if not renderer.footprint:  # every pixel, as Renderer(footprint=False) asks (to measure what the rectangle saves)
         rect = (0, 0, settings.width, settings.height)
     if window is not None:
