@@ -1,16 +1,17 @@
 """``tools/real_blender.sh mirror``: the Debian mirror comes from apt's own sources, never from the repository.
 
 Each case writes an apt configuration folder of its own (``VOLRAY_APT_ETC``) and reads what the tool
-would hand debootstrap.
+would hand debootstrap.  The last checks that no tracked file names a registry host this machine is
+configured with (apt's and pip's own configuration name them, so this file does not either).
 """
 
 from __future__ import annotations
 
 import os
 import subprocess
+import sys
 from pathlib import Path
-
-import pytest
+from urllib.parse import urlsplit
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "real_blender.sh"
@@ -67,8 +68,36 @@ def test_no_archive_is_one_clear_line_and_the_override_wins(tmp_path):
         "http://given.example/debian"
 
 
-@pytest.mark.parametrize("pattern", ["deb.debian.org", "pypi.org", "pythonhosted.org", "ftp.debian.org"])
-def test_no_file_of_the_repository_names_a_registry_host(pattern):
-    tracked = subprocess.run(["git", "grep", "-lI", pattern, "--", ".", ":!tests/test_real_blender_tool.py"],
-                             cwd=ROOT, capture_output=True, text=True, check=False)
-    assert tracked.stdout.strip() == "", f"{pattern} is written in {tracked.stdout.split()}"
+def configured_hosts() -> set[str]:
+    """The package registries' hosts this machine is set up with, read from its own configuration (so no
+    file of the repository, this one included, has to name one): apt's Debian mirror as the tool reads
+    it from apt's sources, and pip's indexes (its configured ones, and the default index it ships with
+    and the host that index serves files from)."""
+    hosts = set()
+    environ = {k: v for k, v in os.environ.items() if k not in ("VOLRAY_DEBIAN_MIRROR", "VOLRAY_APT_ETC")}
+    done = subprocess.run(["bash", str(TOOL), "mirror"], env=environ, capture_output=True, text=True, check=False,
+                          timeout=30)
+    if done.returncode == 0:
+        hosts.add(urlsplit(done.stdout.strip()).hostname)
+    listed = subprocess.run([sys.executable, "-m", "pip", "config", "list"], capture_output=True, text=True,
+                            check=False, timeout=60)
+    for line in listed.stdout.splitlines():
+        key, _, value = line.partition("=")
+        if key.endswith(("index-url", "extra-index-url")):
+            hosts.update(urlsplit(url).hostname for url in value.strip("'\"").split())
+    try:
+        from pip._internal.models.index import PyPI  # pip's built-in default index
+    except ImportError:
+        pass
+    else:
+        hosts.update((PyPI.netloc, PyPI.file_storage_domain))
+    return {host for host in hosts if host}
+
+
+def test_no_file_of_the_repository_names_a_registry_host():
+    hosts = configured_hosts()
+    assert hosts, "this machine configures no package registry to look for"
+    for host in sorted(hosts):
+        tracked = subprocess.run(["git", "grep", "-lIF", host, "--", "."], cwd=ROOT, capture_output=True, text=True,
+                                 check=False)
+        assert tracked.stdout.strip() == "", f"a registry host of this machine is written in {tracked.stdout.split()}"
