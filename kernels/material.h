@@ -15,7 +15,11 @@
  * emission is still composited.  The host's tables (addon/core/render/material_scene.py):
  *   lut       the material table M: per volume a block at P->lead.w (its lights in its own frame, the
  *             world, the space factor, the channel stride, the ambient and shadow volumes' places);
- *   grad      the shadow and ambient volumes, float4 (r, g, b optical depth) each;
+ *   grad      the lighting volumes (shadows, the world's occlusion, the glow) from float `base`s on:
+ *             optical depth in LIGHT_COLOURS colours (1 where every shadow's and occlusion's three
+ *             agreed at every point, a grey extinction: one float a point; else a float4), the glow a
+ *             float4 of radiance; a volume's occlusion and glow share one record a point (both the
+ *             same points): (depth, glow r, g, b) when grey, else two float4;
  *   vol       the channels, channel-major: channel c of a value at index i is vol[c * stride + i].
  */
 #ifndef MATERIAL_H
@@ -25,27 +29,32 @@
 #define MATERIAL_CHANNELS 1
 #endif
 #ifndef MATERIAL_EVAL
-#define MATERIAL_EVAL(id, s, o) do { } while (0)
+#define MATERIAL_EVAL(id, k, s, o) do { } while (0)
 #endif
 
 /* ------------------------------------------------------- the material table */
 
 /* Per volume, at M + P->lead.w (float4 units; ints are stored as their bits):
- *   [0] ints:   lights, ambient volume offset (-1: none), channel stride, material id
+ *   [0] ints:   lights, the world's occlusion volume's base (a float index; -1: none), channel stride,
+ *               material id
  *   [1] floats: world radiance r, g, b; anisotropy g
  *   [2] floats: space factor (coefficients per local unit), world units per local unit, 1 / shadow cell
  *               along x, along y (the shadow volumes' grid points sit every cell index voxels)
- *   [3] ints:   ambient volume points x, y, z; the glow volume's offset (-1: none; the same points;
- *               the ambient offset + 1 when both exist: then they are interleaved, two float4 a point)
+ *   [3] ints:   ambient volume points x, y, z; the glow volume's base (-1: none; the occlusion's points)
  *   [4] floats: 1 / shadow cell along z, 1 / ambient cell x, y, z
- *   then 5 per light:
+ *   [5] ints:   1 where the occlusion and the glow share their records; unused
+ *   then 5 per light, then the material's numbers (its inputs' values, its ramps' stops: what
+ *   MATERIAL_EVAL reads as (k)[i], so an edited value reuses the built kernel), four a row.
  *   [0] floats: position (local; a sun: towards it), kind (0 sun, 1 point, 2 spot, 3 area)
  *   [1] floats: strength r, g, b times 1 / (4 pi) (point, spot) or 1 / pi (area); shadows on (1) or off
  *   [2] floats: the axis it shines along (local, unit), cos(spot size / 2)
  *   [3] floats: 1 / ((1 - cos(size / 2)) blend) (0: a hard cone); unused
- *   [4] ints:   shadow volume offset (-1: none), points x, y, z
+ *   [4] ints:   the shadow volume's base (a float index; -1: none), points x, y, z
  */
-#define MAT_HEADER 5
+#define MAT_HEADER 6
+#ifndef LIGHT_COLOURS
+#define LIGHT_COLOURS 3
+#endif
 #define MAT_PER_LIGHT 5
 
 /* ------------------------------------------------------- Cycles' safe math, on vf */
@@ -169,6 +178,12 @@ typedef struct { vf sr, sg, sb, ar, ag, ab, er, eg, eb; } Coef;
 
 VR_INLINE int m_int(float4 v, int k) { return k == 0 ? as_int(v.x) : k == 1 ? as_int(v.y) : k == 2 ? as_int(v.z) : as_int(v.w); }
 
+/* The material's numbers in the volume's block M: after its header and its lights. */
+VR_INLINE __global const float *m_numbers(__global const float4 *M)
+{
+    return (__global const float *)(M + MAT_HEADER + MAT_PER_LIGHT * m_int(M[0], 0));
+}
+
 /* Every channel's trilinear value at the lanes' points, from one cell: the layout's clamp and corner
  * addressing (the layout's sample_cell: dense.h's box, sparse.h's slot of floor(p)), then the same
  * eight corners of each channel, a channel stride apart. */
@@ -218,7 +233,7 @@ VR_INLINE Colour classify_packet(__global const float4 *lut, const Params *P, Sa
 {
     __global const float4 *M = lut + P->lead.w;
     Coef o = {F0, F0, F0, F0, F0, F0, F0, F0, F0};
-    MATERIAL_EVAL(m_int(M[0], 3), &s, &o);
+    MATERIAL_EVAL(m_int(M[0], 3), m_numbers(M), &s, &o);
     float f = M[2].x, dt = P->origin.w;
     Colour c;
     /* a NaN grid value is transparent and dark, as in the transfer-function model */
@@ -251,56 +266,45 @@ VR_INLINE Weight keep_weight(Weight w, vi m)
     return k;
 }
 
-/* lanes.h's point_cell of a lighting volume, lane by lane (its records are float4 or float8, read per
- * lane). */
-typedef struct { uvi base, sx, sy, sz; uvf wx, wy, wz; } PointCell;
-
-VR_INLINE PointCell m_point_cell(int nx, int ny, int nz, vf qx, vf qy, vf qz)
+/* A lighting volume of float4 records at the lanes' cells (lanes.h's point_cell of its points):
+ * each lane's trilinear blend of its eight records, in float4 arithmetic, then as vectors. */
+VR_INLINE void m_record4(__global const float4 *grid, const Cell *q, vf *x, vf *y, vf *z, vf *w)
 {
-    Cell c = point_cell(nx, ny, nz, qx, qy, qz);
-    PointCell q;
-    q.base.v = c.b; q.sx.v = c.sx; q.sy.v = c.sy; q.sz.v = c.sz;
-    q.wx.v = c.wx; q.wy.v = c.wy; q.wz.v = c.wz;
-    return q;
-}
-
-/* Trilinear read of a float4 volume of points (nx, ny, nz) at grid coordinates, clamped: a shadow's or
- * the world's optical depth, per colour, turned into its transmittance. */
-VR_INLINE void m_volume(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
-                        vf *r, vf *g, vf *b, int depth)
-{
-    PointCell q = m_point_cell(nx, ny, nz, qx, qy, qz);
+    uvi base, ux, uy, uz;
+    uvf wx, wy, wz;
+    base.v = q->b; ux.v = q->sx; uy.v = q->sy; uz.v = q->sz; wx.v = q->wx; wy.v = q->wy; wz.v = q->wz;
     float4 out[LANES];
     for (int l = 0; l < LANES; ++l) {
-        int i = q.base.a[l], ax = q.sx.a[l], ay = q.sy.a[l], az = q.sz.a[l];
-        float a = q.wx.a[l], bb = q.wy.a[l], cc = q.wz.a[l];
+        int i = base.a[l], ax = ux.a[l], ay = uy.a[l], az = uz.a[l];
+        float a = wx.a[l], bb = wy.a[l], cc = wz.a[l];
         float4 c00 = mix(grid[i], grid[i + ax], a), c10 = mix(grid[i + ay], grid[i + ay + ax], a);
         float4 c01 = mix(grid[i + az], grid[i + az + ax], a), c11 = mix(grid[i + az + ay], grid[i + az + ay + ax], a);
         out[l] = mix(mix(c00, c10, bb), mix(c01, c11, bb), cc);
     }
-#define VOL_R(l) out[l].x
-#define VOL_G(l) out[l].y
-#define VOL_B(l) out[l].z
-    *r = LANE_VECTOR(vf, VOL_R); *g = LANE_VECTOR(vf, VOL_G); *b = LANE_VECTOR(vf, VOL_B);
-    if (depth) { *r = exp(-*r); *g = exp(-*g); *b = exp(-*b); }
-#undef VOL_R
-#undef VOL_G
-#undef VOL_B
+#define REC_X(l) out[l].x
+#define REC_Y(l) out[l].y
+#define REC_Z(l) out[l].z
+#define REC_W(l) out[l].w
+    *x = LANE_VECTOR(vf, REC_X); *y = LANE_VECTOR(vf, REC_Y); *z = LANE_VECTOR(vf, REC_Z); *w = LANE_VECTOR(vf, REC_W);
+#undef REC_X
+#undef REC_Y
+#undef REC_Z
+#undef REC_W
 }
 
-/* The world's occlusion and the volumes' glow of one volume, stored interleaved (the same points: a
- * record of two float4 per point, what the host does when both exist) and read together: one index
- * and weight per lane, one 32-byte load and one float8 blend per corner instead of two of each.  The
- * occlusion is optical depth (its transmittance is taken after the read), the glow radiance. */
-VR_INLINE void m_volume_pair(__global const float4 *grid, int nx, int ny, int nz, vf qx, vf qy, vf qz,
-                             vf *ar, vf *ag, vf *ab, vf *er, vf *eg, vf *eb)
+#if LIGHT_COLOURS == 3
+/* A volume's occlusion and glow in their shared records of two float4 (one index and weight per lane,
+ * one 32-byte load and one float8 blend per corner). */
+VR_INLINE void m_record8(__global const float4 *grid, const Cell *q, vf *ar, vf *ag, vf *ab, vf *er, vf *eg, vf *eb)
 {
-    PointCell q = m_point_cell(nx, ny, nz, qx, qy, qz);
+    uvi base, ux, uy, uz;
+    uvf wx, wy, wz;
+    base.v = q->b; ux.v = q->sx; uy.v = q->sy; uz.v = q->sz; wx.v = q->wx; wy.v = q->wy; wz.v = q->wz;
     __global const float *g = (__global const float *)grid;
     float8 out[LANES];
     for (int l = 0; l < LANES; ++l) {
-        int i = q.base.a[l], ax = q.sx.a[l], ay = q.sy.a[l], az = q.sz.a[l];
-        float a = q.wx.a[l], bb = q.wy.a[l], cc = q.wz.a[l];
+        int i = base.a[l], ax = ux.a[l], ay = uy.a[l], az = uz.a[l];
+        float a = wx.a[l], bb = wy.a[l], cc = wz.a[l];
         float8 c00 = mix(vload8(i, g), vload8(i + ax, g), a);
         float8 c10 = mix(vload8(i + ay, g), vload8(i + ay + ax, g), a);
         float8 c01 = mix(vload8(i + az, g), vload8(i + az + ax, g), a);
@@ -313,7 +317,7 @@ VR_INLINE void m_volume_pair(__global const float4 *grid, int nx, int ny, int nz
 #define PAIR_4(l) out[l].s4
 #define PAIR_5(l) out[l].s5
 #define PAIR_6(l) out[l].s6
-    *ar = exp(-LANE_VECTOR(vf, PAIR_0)); *ag = exp(-LANE_VECTOR(vf, PAIR_1)); *ab = exp(-LANE_VECTOR(vf, PAIR_2));
+    *ar = LANE_VECTOR(vf, PAIR_0); *ag = LANE_VECTOR(vf, PAIR_1); *ab = LANE_VECTOR(vf, PAIR_2);
     *er = LANE_VECTOR(vf, PAIR_4); *eg = LANE_VECTOR(vf, PAIR_5); *eb = LANE_VECTOR(vf, PAIR_6);
 #undef PAIR_0
 #undef PAIR_1
@@ -321,6 +325,45 @@ VR_INLINE void m_volume_pair(__global const float4 *grid, int nx, int ny, int nz
 #undef PAIR_4
 #undef PAIR_5
 #undef PAIR_6
+}
+#endif
+
+/* A shadow's or the world's transmittance per colour at the lanes' cells: optical depth read
+ * trilinearly (it varies nearly linearly between the points, where the transmittance is exponential),
+ * then exp; a grey volume (one float a point, gathered lane by lane as the grids' channels are) costs
+ * a third of the reads and exps. */
+VR_INLINE void m_through(__global const float *lit, int base, const Cell *q, vf *r, vf *g, vf *b)
+{
+#if LIGHT_COLOURS == 1
+    __global const float *f = lit + base;
+    uvi i0, i1, i2, i3, i4, i5, i6, i7;
+    vi c = q->b, sx = q->sx, sy = q->sy, sz = q->sz;
+    i0.v = c; i1.v = c + sx; i2.v = c + sy; i3.v = c + sy + sx;
+    i4.v = c + sz; i5.v = c + sz + sx; i6.v = c + sz + sy; i7.v = c + sz + sy + sx;
+#define LC_0(l) f[i0.a[l]]
+#define LC_1(l) f[i1.a[l]]
+#define LC_2(l) f[i2.a[l]]
+#define LC_3(l) f[i3.a[l]]
+#define LC_4(l) f[i4.a[l]]
+#define LC_5(l) f[i5.a[l]]
+#define LC_6(l) f[i6.a[l]]
+#define LC_7(l) f[i7.a[l]]
+    *r = exp(-trilerp(LANE_VECTOR(vf, LC_0), LANE_VECTOR(vf, LC_1), LANE_VECTOR(vf, LC_2), LANE_VECTOR(vf, LC_3),
+                      LANE_VECTOR(vf, LC_4), LANE_VECTOR(vf, LC_5), LANE_VECTOR(vf, LC_6), LANE_VECTOR(vf, LC_7), q));
+#undef LC_0
+#undef LC_1
+#undef LC_2
+#undef LC_3
+#undef LC_4
+#undef LC_5
+#undef LC_6
+#undef LC_7
+    *g = *r; *b = *r;
+#else
+    vf unused;
+    m_record4((__global const float4 *)(lit + base), q, r, g, b, &unused);
+    *r = exp(-*r); *g = exp(-*g); *b = exp(-*b);
+#endif
 }
 
 /* Henyey-Greenstein per steradian (Cycles: |g| < 1e-3 is isotropic). */
@@ -338,7 +381,7 @@ VR_INLINE Weight shade_material(Grid *G, const Params *P, __global const float4 
                                 const Packet *k)
 {
     __global const float4 *M = lut + P->lead.w;
-    __global const float4 *grids = G->grad;
+    __global const float *lit = (__global const float *)G->grad;
     int lights = m_int(M[0], 0), ambient = m_int(M[0], 1);
     float4 world = M[1], frame = M[2], cells = M[4];
     float g = world.w, wpl2 = frame.y * frame.y;
@@ -370,31 +413,33 @@ VR_INLINE Weight shade_material(Grid *G, const Params *P, __global const float4 
         }
         vf sr = (vf)(1.0f), sg = (vf)(1.0f), sb = (vf)(1.0f);
         int4 shadow = (int4)(as_int(L[4].x), as_int(L[4].y), as_int(L[4].z), as_int(L[4].w));
-        if (shadow.x >= 0)
-            m_volume(grids + shadow.x, shadow.y, shadow.z, shadow.w, x * frame.z, y * frame.w, z * cells.x,
-                     &sr, &sg, &sb, 1);
+        if (shadow.x >= 0) {
+            Cell q = point_cell(shadow.y, shadow.z, shadow.w, x * frame.z, y * frame.w, z * cells.x);
+            m_through(lit, shadow.x, &q, &sr, &sg, &sb);
+        }
         vf ph = m_phase(tx * rx + ty * ry + tz * rz, g) * scale;
         lr += power.x * sr * ph; lg += power.y * sg * ph; lb += power.z * sb * ph;
     }
+    /* the world's occlusion and the volumes' glow: the same points, one cell for both */
     float4 dims = M[3];
-    int glow = as_int(dims.w);
-    if (ambient >= 0 && glow == ambient + 1) {   /* both, interleaved: read together */
-        vf ar, ag, ab, er, eg, eb;
-        m_volume_pair(grids + ambient, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
-                      z * cells.w, &ar, &ag, &ab, &er, &eg, &eb);
+    int glow = as_int(dims.w), shared = as_int(M[5].x);
+    if (ambient >= 0 || glow >= 0) {
+        Cell q = point_cell(as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z, z * cells.w);
+        vf ar = F0, ag = F0, ab = F0, er = F0, eg = F0, eb = F0, unused;
+        if (shared) {   /* both, in one record a point */
+#if LIGHT_COLOURS == 1
+            m_record4((__global const float4 *)(lit + ambient), &q, &ar, &er, &eg, &eb);
+            ar = exp(-ar); ag = ar; ab = ar;
+#else
+            m_record8((__global const float4 *)(lit + ambient), &q, &ar, &ag, &ab, &er, &eg, &eb);
+            ar = exp(-ar); ag = exp(-ag); ab = exp(-ab);
+#endif
+        } else {
+            if (ambient >= 0) m_through(lit, ambient, &q, &ar, &ag, &ab);
+            if (glow >= 0) m_record4((__global const float4 *)(lit + glow), &q, &er, &eg, &eb, &unused);
+        }
+        /* the glow: the volumes' own light, scattered once (isotropically: its mean over directions) */
         lr += world.x * ar + er; lg += world.y * ag + eg; lb += world.z * ab + eb;
-        glow = -1;
-    } else if (ambient >= 0) {
-        vf ar, ag, ab;
-        m_volume(grids + ambient, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
-                 z * cells.w, &ar, &ag, &ab, 1);
-        lr += world.x * ar; lg += world.y * ag; lb += world.z * ab;
-    }
-    if (glow >= 0) {   /* the volumes' own light, scattered once (isotropically: its mean over directions) */
-        vf er, eg, eb;
-        m_volume(grids + glow, as_int(dims.x), as_int(dims.y), as_int(dims.z), x * cells.y, y * cells.z,
-                 z * cells.w, &er, &eg, &eb, 0);
-        lr += er; lg += eg; lb += eb;
     }
     Weight w = {c.sr * lr, c.sg * lg, c.sb * lb, F0};
     return w;
@@ -447,7 +492,8 @@ VR_INLINE void sample_or_hold(Grid *G, const Params *P, __global const float4 *l
 }
 
 /* The radiance and 1 - the mean transmittance per pixel; the transmittance per colour in the second
- * half of out (the host puts the world behind it: chromatic absorption needs all three). */
+ * half of out (the host puts the world behind it: chromatic absorption needs all three).  out holds
+ * the rect's rows only (whole rows: an F12 band is a few of the frame's), the rect's first at row 0. */
 VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4 *counters, int gx, int gy,
                             AccumP a, vi taken, vi shaded, vi skipped, vi stopped)
 {
@@ -455,11 +501,11 @@ VR_INLINE void write_packet(const Params *P, __global float4 *out, __global int4
     uvi t, s, k, e;
     r.v = a.r; g.v = a.g; b.v = a.b; tr.v = a.ar; tg.v = a.ag; tb.v = a.ab;
     t.v = taken; s.v = shaded; k.v = skipped; e.v = stopped;
-    int pixels = P->image.x * P->image.y;
+    int pixels = P->rect.y * P->image.x;
     for (int l = 0; l < LANES; ++l) {
         int x = gx + LANE_X(l), y = gy + LANE_Y(l);
         if (x >= P->rect.x || y >= P->rect.y) continue;
-        int at = (P->image.w + y) * P->image.x + P->image.z + x;
+        int at = y * P->image.x + P->image.z + x;
         float mean = (tr.a[l] + tg.a[l] + tb.a[l]) * (1.0f / 3.0f);
         out[at] = (float4)(r.a[l], g.a[l], b.a[l], 1.0f - mean);
         out[pixels + at] = (float4)(tr.a[l], tg.a[l], tb.a[l], 0.0f);

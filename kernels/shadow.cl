@@ -11,9 +11,9 @@
  *
  * light: xyz towards a sun (world, unit) or a light's position (world); w: kind (0 sun, 1 point,
  * 2 spot, 3 area; -1 the world; -2 the volumes' glow: the emitted radiance arriving at the point,
- * averaged over the same 14 directions, stored as it is).  out: the point's record at offset + stride
- * times its index (stride 2 where a volume's occlusion and glow are interleaved).  frames: per volume
- * its world-to-local rows, then local-to-world's.
+ * averaged over the same 14 directions, stored as it is; -3 both from the same marches, the glow in
+ * the record after the occlusion's).  out: the point's record at offset + stride times its index
+ * (stride 2 for -3).  frames: per volume its world-to-local rows, then local-to-world's.
  */
 #define LANES 1
 #include "lanes.h"
@@ -22,7 +22,7 @@
 #define MAX_VOLUMES 8
 #endif
 #ifndef MATERIAL_EXTINCTION
-#define MATERIAL_EXTINCTION(id, s, o) MATERIAL_EVAL(id, s, o)
+#define MATERIAL_EXTINCTION(id, k, s, o) MATERIAL_EVAL(id, k, s, o)
 #endif
 
 __constant float AMBIENT[14][3] = {
@@ -95,7 +95,7 @@ VR_INLINE float3 march(Grid *G, const Params *P, __global const float4 *lut, __g
         }
         Sample s = sample_packet(G, P, x, y, z);
         Coef c = {F0, F0, F0, F0, F0, F0, F0, F0, F0};
-        MATERIAL_EXTINCTION(id, &s, &c);
+        MATERIAL_EXTINCTION(id, m_numbers(M), &s, &c);
         float seg = fmin(dt, tfar - (tnear + (float)i * dt));
         depth += (float3)(m_finite(c.sr + c.ar), m_finite(c.sg + c.ag), m_finite(c.sb + c.ab)) * (f * seg);
         i += 1;
@@ -105,9 +105,10 @@ VR_INLINE float3 march(Grid *G, const Params *P, __global const float4 *lut, __g
 
 /* The emitted radiance, per colour, reaching pw from direction dw through one volume: the camera's
  * compositing of emission and extinction, without scattering (one scattering of emission is what the
- * camera's shading adds with it); invisible bricks (neither emission nor extinction) jumped. */
+ * camera's shading adds with it); invisible bricks (neither emission nor extinction) jumped.  *through
+ * gets the optical depth of the way (march's, from the same samples: the world's occlusion). */
 VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __global const uchar *visible,
-                      __global const float4 *w2l, float3 pw, float3 dw)
+                      __global const float4 *w2l, float3 pw, float3 dw, float3 *through)
 {
     float3 o = affine(w2l, pw);
     float3 d = linear3(w2l, dw);
@@ -117,6 +118,7 @@ VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __gl
             & slab(o.y, d.y, P->box_min.y, P->box_max.y, &tnear, &tfar)
             & slab(o.z, d.z, P->box_min.z, P->box_max.z, &tnear, &tfar);
     float3 light = (float3)(0.0f), depth = (float3)(0.0f);
+    *through = depth;
     if (!hit || !(tfar > tnear)) return light;
     float dt = P->origin.w;
     int n = VR_MIN((int)ceil((tfar - tnear) / dt), P->dims.w);
@@ -134,7 +136,7 @@ VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __gl
         }
         Sample s = sample_packet(G, P, x, y, z);
         Coef c = {F0, F0, F0, F0, F0, F0, F0, F0, F0};
-        MATERIAL_EVAL(id, &s, &c);
+        MATERIAL_EVAL(id, m_numbers(M), &s, &c);
         float seg = fmin(dt, tfar - (tnear + (float)i * dt));
         float3 sigma = (float3)(m_finite(c.sr + c.ar), m_finite(c.sg + c.ag), m_finite(c.sb + c.ab)) * f;
         float3 e = (float3)(m_finite(c.er), m_finite(c.eg), m_finite(c.eb)) * f;
@@ -143,6 +145,7 @@ VR_INLINE float3 glow(Grid *G, const Params *P, __global const float4 *lut, __gl
         light += exp(-depth) * e * w;
         depth += tau;
     }
+    *through = depth;
     return light;
 }
 
@@ -169,13 +172,23 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
     float3 trans = (float3)(0.0f);
     int kind = (int)light.w;
     int ways = kind < 0 ? 14 : 1;
-    if (kind == -2) {   /* the glow: stored as radiance, the mean over the directions */
-        float3 sum = (float3)(0.0f);
+    int at = offset + stride * ((kz * points.y + j) * points.x + i);
+    if (kind <= -2) {   /* the glow: stored as radiance, the mean over the directions; -3: and the occlusion */
+        float3 sum = (float3)(0.0f), seen = (float3)(0.0f);
         for (int a = 0; a < 14; ++a) {
             float3 dw = (float3)(AMBIENT[a][0], AMBIENT[a][1], AMBIENT[a][2]);
-            for (int v = 0; v < count; ++v) sum += glow(&G[v], &PV[v], lut, visible, frames + 6 * v, pw, dw);
+            float3 depth = (float3)(0.0f), part;
+            for (int v = 0; v < count; ++v) {
+                sum += glow(&G[v], &PV[v], lut, visible, frames + 6 * v, pw, dw, &part);
+                depth += part;
+            }
+            seen += exp(-depth);
         }
-        out[offset + stride * ((kz * points.y + j) * points.x + i)] = (float4)(sum / 14.0f, 0.0f);
+        if (kind == -3) {
+            out[at] = (float4)(-log(fmax(seen / 14.0f, (float3)(1e-30f))), 0.0f);
+            at += 1;
+        }
+        out[at] = (float4)(sum / 14.0f, 0.0f);
         return;
     }
     for (int a = 0; a < ways; ++a) {
@@ -199,5 +212,5 @@ __kernel void shadow(__global const VOXEL_T *vol, __global const int *index, __g
     /* stored as optical depth: it varies nearly linearly between the points where the transmittance is
      * exponential, so the camera's trilinear reads of it err far less (exp is applied after the read) */
     float3 depth = -log(fmax(trans, (float3)(1e-30f)));
-    out[offset + stride * ((kz * points.y + j) * points.x + i)] = (float4)(depth, 0.0f);
+    out[at] = (float4)(depth, 0.0f);
 }

@@ -292,6 +292,35 @@ def test_f12_renders_the_material_lit_by_the_scene(clean_scene, modules, tmp_pat
     assert clear[0, 0, 3] == 0.0 and clear[..., 3].max() > 0.5
 
 
+def test_editing_the_materials_values_renders_without_compiling(clean_scene, modules, tmp_path):
+    """Dragging Density or Color in the Properties editor edits values: F12 renders them with the kernels
+    already built (a material's numbers are read from its table), the core's render of the edited material;
+    a new link compiles."""
+    import bpy
+
+    scene = clean_scene
+    obj, _sun = _fire_scene(bpy, modules, scene, tmp_path)
+    first = f12(bpy, scene, tmp_path, "first")
+    programs = modules("core.render").parallel_renderer(None)[0].programs
+    builds = programs.builds
+    tree = obj.data.materials[0].node_tree
+    node = next(n for n in tree.nodes if n.type == "PRINCIPLED_VOLUME")
+    node.inputs["Density"].default_value = 9.0
+    node.inputs["Color"].default_value = (0.3, 0.6, 0.9, 1.0)
+    edited = f12(bpy, scene, tmp_path, "edited")
+    assert programs.builds == builds
+    assert np.abs(edited - first)[..., :3].max() > 1e-2
+    rendered, _frame = modules("blender.engine").render_image(bpy.context.evaluated_depsgraph_get(), W, H)
+    expected = modules("blender.frame").to_result(rendered.image, None, np.array([0.02, 0.02, 0.03], np.float32),
+                                                  rendered.transmittance).reshape(H, W, 4)[::-1]
+    np.testing.assert_allclose(edited, expected, atol=1e-5)
+    flame = tree.nodes.new("ShaderNodeAttribute")
+    flame.attribute_name = "flame"
+    tree.links.new(flame.outputs["Fac"], node.inputs["Emission Strength"])
+    f12(bpy, scene, tmp_path, "linked")
+    assert programs.builds > builds
+
+
 def test_f12_renders_in_bands_with_progress_and_esc_keeps_what_was_rendered(clean_scene, modules, tmp_path,
                                                                             monkeypatch):
     """F12 renders in bands, progress rising to 1; Esc after the first band stops there: that band's

@@ -259,6 +259,85 @@ def test_shadow_volumes_are_built_once_and_an_orbit_reuses_them(renderer):
     assert renderer.shadow_builds == builds + 3  # the sun, the world and the glow again: the light moved
 
 
+@pytest.mark.parametrize("emits, world", [(False, True), (True, True), (True, False)],
+                         ids=["occlusion", "occlusion-and-glow", "glow"])
+def test_a_grey_extinction_keeps_its_lighting_volumes_in_one_colour(renderer, monkeypatch, emits, world):
+    """Scattering coloured, extinction grey (Volume Scatter and Volume Absorption of one colour: their
+    extinction is twice the density in every channel): the sun's shadow and the world's occlusion are stored
+    as one colour and the kernel is built for one (a third of the reads and exps per sample); the image is
+    the three colours' (GREY_TOLERANCE < 0 keeps three) and the float64 reference's; a coloured extinction
+    keeps three."""
+    from addon.core.render import material_scene
+
+    stack, _, _ = _smoke()
+    tint = const(0.8, 0.6, 0.4)
+    closure = M.add_shader(M.volume_scatter(tint, op("MULTIPLY", const(2.0), Grid("density")), const(0.2)),
+                           M.volume_absorption(tint, op("MULTIPLY", const(2.0), Grid("density"))))
+    if emits:
+        closure = M.add_shader(closure, M.emission(const(1.0, 0.4, 0.1), Grid("temperature")))
+    mat = M.finish(closure)
+    lighting = Lighting((Light("SUN", (2.0, 2.0, 2.0), direction=(-0.6, -0.3, -0.7)),),
+                        World((0.3, 0.4, 0.5)) if world else World())
+    cam = Camera.orbit_volume(stack.grids["density"], 35, 20)
+    settings = RenderSettings(width=16, height=16, step=0.5)
+
+    def render():
+        renderer.__dict__.pop("_material", None)  # the shadow volumes built anew
+        return render_material(renderer, [item(stack, mat)], lighting, cam, settings, "FAST")
+
+    grey = render()
+    assert grey.material["shadows"]["colours"] == 1
+    assert "-DLIGHT_COLOURS=1" in grey.build_options
+    monkeypatch.setattr(material_scene, "GREY_TOLERANCE", -1.0)
+    three = render()
+    assert three.material["shadows"]["colours"] == 3 and "-DLIGHT_COLOURS=3" in three.build_options
+    assert grey.material["shadows"]["bytes"] < three.material["shadows"]["bytes"]
+    peak = three.image[..., :3].max()
+    assert peak > 0
+    np.testing.assert_allclose(grey.image, three.image, atol=1e-5 * peak)
+    np.testing.assert_allclose(grey.transmittance, three.transmittance, atol=1e-6)
+    ref, _ = render_material_reference([item(stack, mat)], lighting, cam, settings, ert=True)
+    np.testing.assert_allclose(grey.image[..., :3], ref[..., :3], atol=0.02 * peak)
+    monkeypatch.undo()
+    tinted = M.finish(M.add_shader(M.volume_scatter(tint, Grid("density"), const(0.2)),
+                                   M.volume_absorption(const(0.5), Grid("density"))))
+    renderer.__dict__.pop("_material", None)
+    coloured = render_material(renderer, [item(stack, tinted)], lighting, cam, settings, "FAST")
+    assert coloured.material["shadows"]["colours"] == 3
+
+
+def test_editing_a_materials_numbers_reuses_its_kernels(renderer):
+    """A material's numbers (its inputs' values, a ColorRamp's stops) are read from its table, not compiled
+    into its code: a new Density, colour or stop builds no kernel (a slider dragged in the viewport renders
+    at once; the fire's kernels took 2.5 s to build) and renders the new value, as the float64 reference has
+    it; a material of another shape (one more node) builds anew."""
+    from addon.core.look.expressions import Ramp
+
+    stack, _, lighting = _smoke()
+    cam = Camera.orbit_volume(stack.grids["density"], 35, 20)
+    settings = RenderSettings(width=12, height=12, step=0.5)
+
+    def material(density: float, stop: float, shape: bool = False):
+        ramp = Ramp(Grid("temperature"), ((0.0, (0.0, 0.0, 0.0, 1.0)), (stop, (1.0, 0.5, 0.1, 1.0))))
+        emit = op("MULTIPLY", ramp, const(3.0))
+        return M.finish(M.add_shader(M.volume_scatter(const(0.9, 0.7, 0.5), op("MULTIPLY", const(density), Grid("density")),
+                                                      const(0.3)),
+                                     M.emission(op("ADD", emit, const(0.1)) if shape else emit, const(1.0))))
+
+    first = render_material(renderer, [item(stack, material(2.0, 0.8))], lighting, cam, settings, "FAST")
+    builds = renderer.programs.builds
+    edited = material(3.5, 0.5)
+    again = render_material(renderer, [item(stack, edited)], lighting, cam, settings, "FAST")
+    assert renderer.programs.builds == builds
+    assert again.material["code_hash"] == first.material["code_hash"]
+    assert not np.allclose(again.image, first.image, atol=1e-3)
+    ref, _ = render_material_reference([item(stack, edited)], lighting, cam, settings, ert=True)
+    peak = ref[..., :3].max()
+    assert np.abs(again.image[..., :3] - ref[..., :3]).max() <= 0.02 * peak
+    other = render_material(renderer, [item(stack, material(3.5, 0.5, shape=True))], lighting, cam, settings, "FAST")
+    assert renderer.programs.builds > builds and other.material["code_hash"] != first.material["code_hash"]
+
+
 def test_several_volumes_shadow_each_other(renderer):
     """Two volumes in one frame: the ball's shadow falls on the other volume (shadows through every volume)."""
     n = 16

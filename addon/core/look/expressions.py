@@ -613,13 +613,26 @@ class ClProgram:
     ``channels`` maps a grid name to (its first channel in the sample, ``(s)->c[i]``, its width: a
     vector grid has three).  :meth:`value` gives the expression (a variable name) of a tree's channel
     ``k``; :attr:`lines` the statements, each node once.
+
+    ``constants``: where given, a list the material's numbers (its inputs' values, a ramp's stops) are
+    appended to, read by the code as ``(k)[i]`` from the table the kernel is handed, not written into
+    it: the code then depends on the tree's shape only, so editing a value (dragging a Density slider)
+    changes the table and reuses the built kernel.  Without it they are literals.
     """
 
-    def __init__(self, channels: dict[str, tuple[int, int]]) -> None:
+    def __init__(self, channels: dict[str, tuple[int, int]], constants: list[float] | None = None) -> None:
         self.channels = channels  # name -> (first channel, width)
         self.lines: list[str] = []
+        self.constants = constants
         self._memo: dict[tuple, str] = {}
         self._count = 0
+
+    def _number(self, x: float) -> str:
+        """A material's number: a slot of the constants table, or a literal."""
+        if self.constants is None:
+            return _f(x)
+        self.constants.append(float(np.float32(x)))
+        return f"(k)[{len(self.constants) - 1}]"
 
     def _var(self, expr: str) -> str:
         name = f"m_e{self._count}"  # a prefix no kernel variable has
@@ -638,7 +651,7 @@ class ClProgram:
 
     def _emit(self, n, k: int) -> str:
         if isinstance(n, Const):
-            return f"((vf)({_f(n.value[k])}))"
+            return f"((vf)({self._number(n.value[k])}))"
         if isinstance(n, Grid):
             found = self.channels.get(n.name)
             if found is None:
@@ -681,14 +694,14 @@ class ClProgram:
             t = self._var(f"m_clamp01({fac})")
             self._memo[("ramp_t", fac)] = t
         stops = n.stops
-        acc = self._var(f"(vf)({_f(stops[0][1][channel])})")
+        acc = self._var(f"(vf)({self._number(stops[0][1][channel])})")
         for i in range(1, len(stops)):
             p0, p1 = stops[i - 1][0], stops[i][0]
-            c = _f(stops[i][1][channel])
+            c = self._number(stops[i][1][channel])
             if n.interpolation == "CONSTANT" or p1 <= p0:
-                w = f"m_step({t} >= {_f(p1)})"
+                w = f"m_step({t} >= {self._number(p1)})"
             else:
-                w = f"m_clamp01(({t} - {_f(p0)}) * {_f(1.0 / (p1 - p0))})"
+                w = f"m_clamp01(({t} - {self._number(p0)}) * {self._number(1.0 / (p1 - p0))})"
                 if n.interpolation == "EASE":
                     w = f"m_ease({w})"
             acc = self._var(f"{acc} + ({c} - {acc}) * {w}")

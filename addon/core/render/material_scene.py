@@ -9,9 +9,11 @@
 
 What varies per material is compiled, not interpreted: each material's coefficients become OpenCL C
 (:class:`~..look.expressions.ClProgram`), prepended to the kernel source as ``MATERIAL_EVAL`` and
-built once per (device, materials, options) by the one loader.  Constants are folded on the host
-first.  Empty space skipping tests each brick's grid ranges against the material by interval
-arithmetic: a brick is empty when its extinction and its emission are zero everywhere in it.
+built once per (device, materials' shapes, options) by the one loader.  Constants are folded on the
+host first; the numbers left (the inputs' values, a ramp's stops) are read from the material table, so
+editing one reuses the built kernels.  Empty space skipping tests each brick's grid ranges against the
+material by interval arithmetic: a brick is empty when its extinction and its emission are zero
+everywhere in it.
 
 Shadows are transmittance volumes: per (light, volume) a coarse grid over the volume's box of the
 transmittance towards the light through every volume (``kernels/shadow.cl``), and per volume one for
@@ -69,7 +71,12 @@ MAX_VOLUMES = 8
 #: Lights a volume is lit by (the table's block per volume grows with them).
 MAX_LIGHTS = 16
 #: ``MAT_HEADER`` and ``MAT_PER_LIGHT`` of ``kernels/material.h``.
-HEADER, PER_LIGHT = 5, 5
+HEADER, PER_LIGHT = 6, 5
+#: Where every shadow's and occlusion's three colours of optical depth agree to this (relative, at every
+#: point), they are stored as one colour and the camera's kernels built for one (``LIGHT_COLOURS=1``):
+#: a third of the reads and exps (a grey extinction, what most volume materials have).  The
+#: transmittance then errs by at most this times the optical depth.
+GREY_TOLERANCE = 1e-5
 KIND_CODES = {"SUN": 0, "POINT": 1, "SPOT": 2, "AREA": 3}
 
 
@@ -131,26 +138,29 @@ def _macro(name: str, cases: list[tuple[int, list[str]]]) -> str:
         body += [f"        {line}" for line in lines]
         body.append("    } break;")
     body += ["    }", "} while (0)"]
-    return f"#define {name}(id, s, o) " + " \\\n".join(body) + "\n"
+    return f"#define {name}(id, k, s, o) " + " \\\n".join(body) + "\n"
 
 
-def generate(items: list[MaterialItem], maps: list[dict]) -> str:
+def generate(items: list[MaterialItem], maps: list[dict]) -> tuple[str, list[np.ndarray]]:
     """The prelude of the kernel source: the channel count and each material's MATERIAL_EVAL and
-    MATERIAL_EXTINCTION (its coefficients as OpenCL C, one case per volume)."""
-    full, extinction = [], []
+    MATERIAL_EXTINCTION (its coefficients as OpenCL C, one case per volume, reading its numbers from
+    ``k``); and each volume's numbers (float32), for its block of the material table."""
+    full, extinction, numbers = [], [], []
     for v, (item, chmap) in enumerate(zip(items, maps)):
         mat = item.material
+        constants: list[float] = []
         for target, parts in ((full, ("scatter", "absorb", "emission")), (extinction, ("scatter", "absorb"))):
-            prog = ClProgram(chmap)
+            prog = ClProgram(chmap, constants)
             outs = []
             for part, fields in zip(parts, (("sr", "sg", "sb"), ("ar", "ag", "ab"), ("er", "eg", "eb"))):
                 node = fold(getattr(mat, part))
                 outs += [f"(o)->{f} = {prog.value(node, k)};" for k, f in enumerate(fields)]
             target.append((v, prog.lines + outs))
+        numbers.append(np.asarray(constants, np.float32))
     channels = max(1, max((len({c for c, _ in m.values()}) and max(c + w for c, w in m.values()) for m in maps
                            if m), default=1))
     return (f"#define SHADING_MATERIAL 1\n#define MATERIAL_CHANNELS {channels}\n"
-            + _macro("MATERIAL_EVAL", full) + _macro("MATERIAL_EXTINCTION", extinction))
+            + _macro("MATERIAL_EVAL", full) + _macro("MATERIAL_EXTINCTION", extinction)), numbers
 
 
 # ---------------------------------------------------------------- visibility
@@ -184,14 +194,19 @@ def _bits(value: int) -> float:
 
 
 def volume_block(item: MaterialItem, lighting: Lighting, material_id: int, stride: int, shadows: dict,
-                 ambient: dict | None) -> np.ndarray:
-    """The volume's block of the material table (``kernels/material.h``'s layout); ``ambient`` holds the
-    world's occlusion volume and the volumes' glow (offsets, -1 for none) and their points and cells."""
+                 ambient: dict | None, numbers: np.ndarray | None = None, number_rows: int = 0) -> np.ndarray:
+    """The volume's block of the material table (``kernels/material.h``'s layout); ``shadows`` holds each
+    light's shadow volume (its base and points) and the shadows' cell, ``ambient`` the world's occlusion
+    volume and the volumes' glow (bases, -1 for none; whether they share records) and their points and
+    cells; ``numbers`` the material's numbers (:func:`generate`), in ``number_rows`` rows at the end."""
     lights = _lights(lighting)
-    block = np.zeros((HEADER + PER_LIGHT * len(lights), 4), dtype=np.float32)
+    numbers = np.zeros(0, np.float32) if numbers is None else numbers
+    number_rows = max(number_rows, -(-numbers.size // 4))
+    block = np.zeros((HEADER + PER_LIGHT * len(lights) + number_rows, 4), dtype=np.float32)
+    block.reshape(-1)[4 * (HEADER + PER_LIGHT * len(lights)):][:numbers.size] = numbers  # the material's numbers
     w2l = item.world_to_local
     lin = w2l[:3, :3]
-    ambient = ambient or {"ambient": -1, "glow": -1, "dims": (1, 1, 1), "cell": (1.0, 1.0, 1.0)}
+    ambient = {**_NO_AMBIENT, **(ambient or {})}
     ambient_dims, ambient_cell = ambient["dims"], ambient["cell"]
     block[0] = (_bits(len(lights)), _bits(ambient["ambient"]), _bits(stride), _bits(material_id))
     block[1] = (*lighting.world.radiance, item.material.anisotropy)
@@ -199,6 +214,7 @@ def volume_block(item: MaterialItem, lighting: Lighting, material_id: int, strid
     block[2] = (item.space_factor, item.world_per_local, 1.0 / cell[0], 1.0 / cell[1])
     block[3] = (_bits(ambient_dims[0]), _bits(ambient_dims[1]), _bits(ambient_dims[2]), _bits(ambient["glow"]))
     block[4] = (1.0 / cell[2], 1.0 / ambient_cell[0], 1.0 / ambient_cell[1], 1.0 / ambient_cell[2])
+    block[5] = (_bits(int(ambient["shared"])), _bits(0), _bits(0), _bits(0))
     for i, light in enumerate(lights):
         row = HEADER + PER_LIGHT * i
         shine = lin @ np.asarray(light.direction)
@@ -215,13 +231,13 @@ def volume_block(item: MaterialItem, lighting: Lighting, material_id: int, strid
         block[row + 2] = (*shine, cos_half)
         blend = light.spot_blend
         block[row + 3] = (1.0 / ((1.0 - cos_half) * blend) if blend > 0 and cos_half < 1 else 0.0, 0.0, 0.0, 0.0)
-        grid = shadows.get(i)
-        if grid is None:
-            block[row + 4] = (_bits(-1), _bits(1), _bits(1), _bits(1))
-        else:
-            offset, dims = grid
-            block[row + 4] = (_bits(offset), _bits(dims[0]), _bits(dims[1]), _bits(dims[2]))
+        base, dims = shadows.get(i, (-1, (1, 1, 1)))
+        block[row + 4] = (_bits(base), _bits(dims[0]), _bits(dims[1]), _bits(dims[2]))
     return block
+
+
+#: A volume without the world's occlusion or the glow (their records are unused then).
+_NO_AMBIENT = {"ambient": -1, "glow": -1, "dims": (1, 1, 1), "cell": (1.0, 1.0, 1.0), "shared": False}
 
 
 def _frames(items: list[MaterialItem]) -> np.ndarray:
@@ -308,7 +324,9 @@ class _Packed:
                                                 ("frames", _frames(items)))}
         except cl.Error as exc:
             raise DeviceError(f"out of device memory uploading the volumes ({exc}): render fewer volumes") from None
-        self.prelude = generate(items, self.maps)
+        self.prelude, self.numbers = generate(items, self.maps)
+        # every volume's block has room for the most numbers a material of the frame has
+        self.number_rows = max(-(-len(n) // 4) for n in self.numbers)
         self.prelude_hash = hashlib.blake2b(self.prelude.encode(), digest_size=8).hexdigest()
         self.count = count
         self.shadow_cache: dict = {}
@@ -380,18 +398,18 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
                 dims, cell = grid_points(ch.shape_xyz, SHADOW_POINTS)
                 plan.append((v, i, light, dims, cell, total, 1))
                 total += int(np.prod(dims))
-        # the world's occlusion and the glow share their points; where both exist they are interleaved
-        # (a record of two float4 per point), so the camera's kernels read them with one load per corner
-        kinds = ([-1] if lighting.world.lights else []) + \
-            ([-2] if emitting and packed.items[v].material.scatters else [])  # the glow: own light, scattered once
-        dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
-        for n, kind in enumerate(kinds):
-            plan.append((v, kind, None, dims, cell, total + n, len(kinds)))
-        total += len(kinds) * int(np.prod(dims))
-    info = {"volumes": len(plan), "points": total, "build_s": 0.0, "reused": False,
-            "shadow_points": SHADOW_POINTS, "ambient_points": AMBIENT_POINTS, "bytes": total * 16}
+        # the world's occlusion (-1) and the glow (-2: own light, scattered once) share their points; where
+        # both exist one launch marches for both (-3: the glow's marches measure the occlusion's depth too)
+        world, glows = lighting.world.lights, emitting and packed.items[v].material.scatters
+        if world or glows:
+            dims, cell = grid_points(ch.shape_xyz, AMBIENT_POINTS)
+            both = world and glows
+            plan.append((v, -3 if both else -1 if world else -2, None, dims, cell, total, 2 if both else 1))
+            total += (2 if both else 1) * int(np.prod(dims))
+    info = {"volumes": sum(2 if step[1] == -3 else 1 for step in plan), "points": total, "build_s": 0.0, "reused": False,
+            "shadow_points": SHADOW_POINTS, "ambient_points": AMBIENT_POINTS, "bytes": total * 16, "colours": 3}
     entries = [{"cell": grid_points(ch.shape_xyz, SHADOW_POINTS)[1]} for ch in packed.channels]
-    ambient = [{"ambient": -1, "glow": -1, "dims": grid_points(ch.shape_xyz, AMBIENT_POINTS)[0],
+    ambient = [{**_NO_AMBIENT, "dims": grid_points(ch.shape_xyz, AMBIENT_POINTS)[0],
                 "cell": grid_points(ch.shape_xyz, AMBIENT_POINTS)[1]} for ch in packed.channels]
     out = cl.Buffer(renderer.context, mf.READ_WRITE, size=max(16, total * 16))
     if plan:
@@ -408,7 +426,7 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
             if stop is not None and stop():
                 return None
             if light is None:
-                code = np.array([0, 0, 0, i], np.float32)  # -1 the world's occlusion, -2 the volumes' glow
+                code = np.array([0, 0, 0, i], np.float32)  # -1 the world's occlusion, -2 the glow, -3 both
             elif light.kind == "SUN":
                 code = np.array([*(-np.asarray(light.direction)), 0], np.float32)
             else:
@@ -424,17 +442,68 @@ def _shadow_volumes(renderer, packed: _Packed, lighting: Lighting, settings: Ren
                 launch(cl, renderer.queue, built.kernel, size, local)
             except cl.Error as exc:
                 raise DeviceError(f"the OpenCL device failed building shadow volumes ({exc})") from None
-            if light is None:
-                ambient[v]["ambient" if i == -1 else "glow"] = offset
-            else:
-                entries[v][i] = (offset, dims)
             if progress is not None:
                 progress(n + 1, len(plan))
+        out, info["bytes"], info["colours"] = _compact(renderer, out, plan, total, entries, ambient)
         info["build_s"] = time.perf_counter() - t0
-        renderer.__dict__["shadow_builds"] = renderer.__dict__.get("shadow_builds", 0) + len(plan)
+        renderer.__dict__["shadow_builds"] = renderer.__dict__.get("shadow_builds", 0) + info["volumes"]
     result = (out, [(entries[v], ambient[v]) for v in range(len(packed.channels))], info)
     packed.shadow_cache[key] = result
     return result
+
+
+def _grey(rgb: np.ndarray) -> bool:
+    """Whether a volume's three colours of optical depth agree at every point (:data:`GREY_TOLERANCE`)."""
+    first = rgb[:, :1]
+    return bool(np.all(np.abs(rgb[:, 1:] - first) <= GREY_TOLERANCE * np.maximum(1.0, np.abs(first))))
+
+
+def _compact(renderer, built, plan: list, total: int, entries: list, ambient: list) -> tuple[object, int, int]:
+    """The lighting volumes as the camera's kernels read them, from the builds' float4 records in ``built``:
+    the shadows and the world's occlusions in one colour (one float a point) where all are grey (see
+    :func:`_grey`), else three (a float4); a volume's occlusion and glow in one record a point (4 floats when
+    grey, else 8).  Fills each volume's table entries (bases as float indices) in ``entries`` and
+    ``ambient``; returns the buffer, its bytes and the colours (1 or 3)."""
+    cl = renderer.cl
+    raw = np.empty((max(1, total), 4), np.float32)
+    cl.enqueue_copy(renderer.queue, raw, built)
+    renderer.queue.finish()
+    depths = [raw[offset:offset + stride * int(np.prod(dims)):stride, :3]
+              for _v, i, _light, dims, _cell, offset, stride in plan if i != -2]  # the glow is radiance
+    colours = 1 if depths and all(_grey(d) for d in depths) else 3
+    parts, size = [], 0
+
+    def put(values: np.ndarray) -> int:  # appended at a float4 boundary; its base as a float index
+        nonlocal size
+        flat = np.ascontiguousarray(values, np.float32).reshape(-1)
+        base, pad = size, -flat.size % 4
+        parts.extend([flat, np.zeros(pad, np.float32)])
+        size += flat.size + pad
+        return base
+
+    def depth(records: np.ndarray) -> np.ndarray:
+        return records[:, :3].mean(axis=1, keepdims=True) if colours == 1 else records
+
+    for v, i, _light, dims, _cell, offset, stride in plan:
+        n = int(np.prod(dims))
+        records = raw[offset:offset + stride * n:stride]
+        if i >= 0:  # a light's shadow
+            entries[v][i] = (put(depth(records)), dims)
+        elif i == -3:  # the world's occlusion with the glow in the next record: one record
+            glow = raw[offset + 1:offset + 1 + 2 * n:2, :3 if colours == 1 else 4]
+            base = put(np.concatenate([depth(records), glow], axis=1))
+            ambient[v].update(ambient=base, glow=base, shared=True)
+        elif i == -1:
+            ambient[v].update(ambient=put(depth(records)))
+        else:  # the glow alone (no world light)
+            ambient[v].update(glow=put(records))
+    lit = np.concatenate(parts) if parts else np.zeros(4, np.float32)
+    mf = cl.mem_flags
+    try:
+        buffer = cl.Buffer(renderer.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=lit)
+    except cl.Error as exc:
+        raise DeviceError(f"out of device memory for the shadow volumes ({exc}): render fewer volumes") from None
+    return buffer, int(lit.nbytes), colours
 
 
 def _shadow_params(packed: _Packed, lighting: Lighting, settings: RenderSettings) -> np.ndarray:
@@ -463,12 +532,13 @@ def _lights(lighting: Lighting) -> list:
 
 def _block_offsets(packed: _Packed, lighting: Lighting) -> list[int]:
     """Where each volume's block starts in the table: every block has the same lights."""
-    size = HEADER + PER_LIGHT * len(_lights(lighting))
+    size = HEADER + PER_LIGHT * len(_lights(lighting)) + packed.number_rows
     return [v * size for v in range(len(packed.items))]
 
 
 def _table(packed: _Packed, lighting: Lighting, entries: list, ambient: list) -> np.ndarray:
-    blocks = [volume_block(item, lighting, v, packed.stride, entries[v], ambient[v])
+    blocks = [volume_block(item, lighting, v, packed.stride, entries[v], ambient[v], packed.numbers[v],
+                           packed.number_rows)
               for v, item in enumerate(packed.items)]
     return np.ascontiguousarray(np.concatenate(blocks))
 
@@ -482,6 +552,22 @@ def choose_layout(items: list[MaterialItem], settings: RenderSettings, variant: 
     if settings.layout in ("dense", "sparse"):
         return settings.layout
     return "sparse" if any(g.layout == "sparse" for g in items[0].grids.grids.values()) else "dense"
+
+
+def _render_program(renderer, packed: _Packed, variant: str, layout: str,
+                    colours: int) -> tuple[str, dict, str, tuple | None]:
+    """The camera's kernel of ``variant`` for ``packed`` reading lighting volumes of ``colours`` colours:
+    its file, defines, name and work-group shape."""
+    if variant == "SCENE":
+        return "scene.cl", _defines(packed, 1, layout, {"MAX_VOLUMES": MAX_VOLUMES, "LIGHT_COLOURS": colours}), \
+            "render_scene", renderer.local_size
+    extra = {"PACKET_ROWS": renderer.packet_rows, "LIGHT_COLOURS": colours}
+    source, local = SOURCES[variant], renderer.local_size
+    if variant == "DELAY":
+        extra["DELAY_LANES"] = renderer.delay_lanes
+        if renderer.group_vote:
+            source, local = "delay_group.cl", renderer.delay_shape
+    return source, _defines(packed, renderer.lanes, layout, extra), "render", local
 
 
 def render_material(renderer, items: list[MaterialItem], lighting: Lighting, camera, settings: RenderSettings,
@@ -522,6 +608,7 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
     if shadows is None:
         return None
     shadow_buf, light_entries, shadow_info = shadows
+    source, defines, kernel_name, local = _render_program(renderer, packed, variant, layout, shadow_info["colours"])
     table = _table(packed, lighting, [e for e, _ in light_entries], [a for _, a in light_entries])
     offsets = _block_offsets(packed, lighting)
     bases = [item.local_camera(camera).basis(settings.width, settings.height) for item in items]
@@ -540,49 +627,39 @@ def render_material(renderer, items: list[MaterialItem], lighting: Lighting, cam
     table_buf = cl.Buffer(renderer.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=table)
     width, height = settings.width, settings.height
     _x0, _y0, rw, rh = rect
-    out_buf = cl.Buffer(renderer.context, mf.WRITE_ONLY, size=2 * width * height * 16)
+    out_buf = cl.Buffer(renderer.context, mf.WRITE_ONLY, size=2 * max(1, rh) * width * 16)  # the rect's rows
     count_buf = cl.Buffer(renderer.context, mf.WRITE_ONLY, size=max(1, rw * rh) * 16)
     b = packed.buffers
+    built = renderer.programs.get(renderer.context, source, defines, kernel_name, packed.prelude)
     if variant == "SCENE":
-        built = renderer.programs.get(renderer.context, "scene.cl", _defines(packed, 1, layout,
-                                      {"MAX_VOLUMES": MAX_VOLUMES}), kernel_name="render_scene",
-                                      prelude=packed.prelude)
         params_buf = cl.Buffer(renderer.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=params)
         args = (b["vol"], b["index"], table_buf, params_buf, np.int32(len(items)), b["visible"], out_buf, count_buf,
                 shadow_buf)
-        local = renderer.local_size
         global_size = (rw, rh) if local is None else (-(-rw // local[0]) * local[0], -(-rh // local[1]) * local[1])
     else:
-        lanes, rows = renderer.lanes, renderer.packet_rows
-        extra = {"PACKET_ROWS": rows}
-        source = SOURCES[variant]
-        local = renderer.local_size
-        if variant == "DELAY":
-            extra["DELAY_LANES"] = renderer.delay_lanes
-            if renderer.group_vote:
-                source, local = "delay_group.cl", renderer.delay_shape
-        built = renderer.programs.get(renderer.context, source, _defines(packed, lanes, layout, extra),
-                                      prelude=packed.prelude)
         args = (b["vol"], b["index"], table_buf, params[0], b["visible"], out_buf, count_buf, shadow_buf)
         global_size = renderer._global_size(rw, rh, local)
-    # the image (premultiplied, clear) and the transmittance (1); the kernel writes only the rect's pixels, so
-    # only its rows are cleared on the device and read back (an F12 band is part of the frame)
+    # the image (premultiplied, clear) and the transmittance (1); the kernel writes only the rect's rows, so
+    # only they are cleared on the device and read back (an F12 band is part of the frame)
     image = np.zeros((height, width, 4), dtype=np.float32)  # untouched pages cost nothing: bands stay cheap
-    # the transmittance plane is read straight into its rows: (H, W, 4), the fourth unused, seen as (H, W, 3)
-    through = np.ones((height, width, 4), dtype=np.float32)
-    counts = np.zeros((max(1, rh), max(1, rw), 4), dtype=np.int32)
-    plane, row = width * height * 16, width * 16
+    # the transmittance plane is read straight into its rows: (H, W, 4), the fourth unused, seen as (H, W, 3);
+    # the rows outside the rect are 1, the rect's are all read back
+    through = np.empty((height, width, 4), dtype=np.float32)
+    read = rh if rw and rh else 0
+    through[:_y0] = 1.0
+    through[_y0 + read:] = 1.0
+    counts = np.empty((max(1, rh), max(1, rw), 4), dtype=np.int32)
+    plane = rh * width * 16
     try:
         kernel_s = 0.0
         if rw and rh:
             for k, value in enumerate(((0, 0, 0, 0), (1, 1, 1, 0))):
-                cl.enqueue_fill_buffer(renderer.queue, out_buf, np.array(value, np.float32), k * plane + _y0 * row,
-                                       rh * row)
+                cl.enqueue_fill_buffer(renderer.queue, out_buf, np.array(value, np.float32), k * plane, plane)
             built.kernel.set_args(*args)
             kernel_s = launch(cl, renderer.queue, built.kernel, global_size, local)
             cl.enqueue_copy(renderer.queue, counts, count_buf)
-            cl.enqueue_copy(renderer.queue, image[_y0:_y0 + rh], out_buf, src_offset=_y0 * row)
-            cl.enqueue_copy(renderer.queue, through[_y0:_y0 + rh], out_buf, src_offset=plane + _y0 * row)
+            cl.enqueue_copy(renderer.queue, image[_y0:_y0 + rh], out_buf)
+            cl.enqueue_copy(renderer.queue, through[_y0:_y0 + rh], out_buf, src_offset=plane)
         renderer.queue.finish()
     except cl.Error as exc:
         raise DeviceError(f"the OpenCL device failed while rendering ({exc}); pick another device") from None
