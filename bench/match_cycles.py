@@ -44,6 +44,11 @@ SAMPLES = 1024
 MAX_SEEDS = 64
 NOISE_GOAL = 0.01
 LADDER = (4, 16, 64, 256, 1024)
+#: Rungs past the ladder, tried only while no rung has reached Volray's error and the bound they give
+#: (Cycles' time at the last rung over Volray's) is under SPEEDUP_TARGET: a bound under the target says
+#: only that 1024 samples were not enough, not how many are.
+EXTRA_RUNGS = (4096,)
+SPEEDUP_TARGET = 100.0
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -397,15 +402,39 @@ def _noise(seeds: list[np.ndarray]) -> tuple[float, float]:
     return (np.sqrt(var) / mean, np.sqrt(var / len(seeds)) / mean) if mean > 0 else (0.0, 0.0)
 
 
+def climb(rung, error: float | None, volray_s: float) -> tuple[list[dict], dict | None]:
+    """Cycles' ladder: ``rung(samples)`` for each of :data:`LADDER`, then :data:`EXTRA_RUNGS` while no rung
+    has an error (relative RMSE) no larger than Volray's ``error`` and the bound from the last rung's time is
+    under :data:`SPEEDUP_TARGET`; returns the rungs and the first that reached Volray's error (or None)."""
+    def reached(step: dict) -> bool:
+        return step["relative_rmse"] is not None and error is not None and step["relative_rmse"] <= error
+
+    ladder = []
+    for samples in LADDER + EXTRA_RUNGS:
+        if samples in EXTRA_RUNGS and (any(reached(step) for step in ladder)
+                                       or ladder[-1]["seconds"] / volray_s >= SPEEDUP_TARGET):
+            break
+        ladder.append(rung(samples))
+    return ladder, next((step for step in ladder if reached(step)), None)
+
+
 def run_scene(name: str, out: Path, work: Path) -> dict:
     bpy = start_blender()
     scene = bpy.context.scene
     build = SCENES[name]
-    if name == "quick_smoke":
+    # Volray first (its time does not depend on the order): its error decides how far Cycles' ladder goes
+    if name == "quick_smoke":  # Volray's side is the domain itself, Cycles' the cache's grids as a volume
+        build(bpy, scene, work, "volray")
+        _common(scene)
+        v, tv, first, engine_s = volray(bpy, scene, work / f"{name}_v")
+        bpy.ops.wm.read_homefile(use_empty=True)
+        scene = bpy.context.scene
         build(bpy, scene, work, "cycles")
     else:
         build(bpy, scene, work)
     _common(scene)
+    if name != "quick_smoke":
+        v, tv, first, engine_s = volray(bpy, scene, work / f"{name}_v")
     seeds, times = [], []
     while len(seeds) < MAX_SEEDS:
         image, seconds = cycles(bpy, scene, work / f"{name}_c{len(seeds)}", SAMPLES, len(seeds) + 1)
@@ -415,25 +444,19 @@ def run_scene(name: str, out: Path, work: Path) -> dict:
             break
     reference = np.mean(np.stack(seeds), axis=0)
     one, of_mean = _noise(seeds)
-    ladder = []
-    for samples in LADDER:
-        image, seconds = cycles(bpy, scene, work / f"{name}_l{samples}", samples, 100 + samples)
-        ladder.append({"samples": samples, "seconds": seconds, **_metrics(image, reference)})
-    if name == "quick_smoke":  # Volray's side is the domain itself
-        bpy.ops.wm.read_homefile(use_empty=True)
-        scene = bpy.context.scene
-        build(bpy, scene, work, "volray")
-        _common(scene)
-    v, tv, first, engine_s = volray(bpy, scene, work / f"{name}_v")
     error = _metrics(v, reference)
-    needed = next((step for step in ladder if step["relative_rmse"] is not None and error["relative_rmse"] is not None
-                   and step["relative_rmse"] <= error["relative_rmse"]), None)
+
+    def rung(samples: int) -> dict:
+        image, seconds = cycles(bpy, scene, work / f"{name}_l{samples}", samples, 100 + samples)
+        return {"samples": samples, "seconds": seconds, **_metrics(image, reference)}
+
+    ladder, needed = climb(rung, error["relative_rmse"], tv)
     _pictures(out, name, reference, v)
     return {"scene": name, "size": list(SIZE), "cycles_samples": SAMPLES, "cycles_seeds": len(seeds),
             "cycles_s": times, "volray_s": tv, "volray_first_s": first, "volray_engine_s": engine_s, "speedup": statistics.mean(times) / tv,
             "volray_error": error, "cycles_noise": {"one_seed": one, "reference": of_mean},
             "cycles_ladder": ladder, "cycles_to_volray_error": needed,
-            # Cycles' time to an error no larger than Volray's; a bound (its 1024-sample time) when no rung got there
+            # Cycles' time to an error no larger than Volray's; a bound (its last rung's time) when no rung got there
             "speedup_at_volray_error": (needed["seconds"] if needed else ladder[-1]["seconds"]) / tv,
             "speedup_at_volray_error_is_bound": needed is None}
 
@@ -476,14 +499,16 @@ def report(rows: list[dict], host: dict) -> str:
              ("- Times are wall seconds of `bpy.ops.render.render` (Volray: the median of 3 renders after the first, "
              "whose time is in brackets; *Volray's engine s* is the part spent in its engine's `render`, the rest is "
              "Blender's frame setup, large for the Quick Smoke domain, whose Fluid modifier Blender evaluates every "
-             "frame); the same-error speedup is Cycles' time at the fewest samples (4 to 1024) whose "
-             "error is no larger than Volray's, or a bound (>) from its 1024-sample time when none reaches it"),
+             "frame); the same-error speedup is Cycles' time at the fewest samples (4 to 1024, and 4096 where 1024 "
+             f"reach neither Volray's error nor a bound of x{SPEEDUP_TARGET:.0f}) whose error is no larger than "
+             "Volray's, or a bound (>) from its last rung's time when none reaches it"),
              "", ("| scene | Volray rel. RMSE | Volray luminance | Cycles noise: one seed, reference (seeds) | Cycles s "
              "per seed | Volray s (first) | Volray's engine s | speedup | Cycles samples to Volray's error | speedup at that error | "
              "targets | Volray's error less the reference's noise |"), "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for r in rows:
         e, n = r["volray_error"], r["cycles_noise"]
         needed = r["cycles_to_volray_error"]
+        last = r["cycles_ladder"][-1]["samples"] if r["cycles_ladder"] else LADDER[-1]
         judge = n["reference"] < NOISE_GOAL
         met = abs(e["luminance_error"]) <= 0.02 and e["relative_rmse"] <= 0.03
         verdict = ("met" if met else "missed") if judge else (
@@ -493,7 +518,7 @@ def report(rows: list[dict], host: dict) -> str:
             f"| {r['scene']} | {e['relative_rmse']:.2%} | {e['luminance_error']:+.2%} | {n['one_seed']:.2%}, "
             f"{n['reference']:.2%} ({r['cycles_seeds']}) | {statistics.mean(r['cycles_s']):.1f} | "
             f"{r['volray_s']:.3f} ({r['volray_first_s']:.2f}) | {_engine(r)} | x{r['speedup']:.0f} | "
-            f"{needed['samples'] if needed else f'> {LADDER[-1]}'} | "
+            f"{needed['samples'] if needed else '> ' + str(last)} | "
             f"{'>' if r['speedup_at_volray_error_is_bound'] else ''}x{r['speedup_at_volray_error']:.0f} | {verdict} | "
             f"{math.sqrt(max(0.0, e['relative_rmse'] ** 2 - n['reference'] ** 2)):.2%} |")
     lines += ["", "Pictures (Cycles' reference, Volray, |difference| x 4; sRGB):", ""]

@@ -28,6 +28,34 @@ def row(scene: str, rmse: float, luminance: float, noise: float, needed=None, **
             "speedup_at_volray_error_is_bound": needed is None, **extra}
 
 
+def test_the_ladder_goes_past_1024_samples_only_where_its_bound_is_under_the_target():
+    """A bound under x100 says only that 1024 samples were not enough: the 4096 rung is rendered then, and
+    not where a rung reached Volray's error or the bound already meets the target."""
+    def rungs(seconds_per_sample: float, error_at):
+        asked = []
+
+        def rung(samples):
+            asked.append(samples)
+            return {"samples": samples, "seconds": samples * seconds_per_sample, "relative_rmse": error_at(samples)}
+        return asked, rung
+
+    def slow_noise(n):  # Monte Carlo noise: 3.1% at 256, 1.6% at 1024, 0.8% at 4096
+        return 0.5 / n ** 0.5
+
+    asked, rung = rungs(0.01, slow_noise)
+    ladder, needed = match_cycles.climb(rung, 0.0125, 0.19)  # the bound at 1024 is x54
+    assert asked == [4, 16, 64, 256, 1024, 4096] and needed["samples"] == 4096
+    asked, rung = rungs(0.01, slow_noise)
+    ladder, needed = match_cycles.climb(rung, 0.0125, 0.05)  # x205 at 1024: the bound meets the target
+    assert asked[-1] == 1024 and needed is None
+    asked, rung = rungs(0.01, slow_noise)
+    ladder, needed = match_cycles.climb(rung, 0.035, 0.19)  # reached at 256 samples
+    assert asked[-1] == 1024 and needed["samples"] == 256
+    asked, rung = rungs(0.01, lambda n: 0.5)  # never reaches it: the bound from the last rung
+    ladder, needed = match_cycles.climb(rung, 0.0125, 0.19)
+    assert ladder[-1]["samples"] == 4096 and needed is None
+
+
 def line_of(text: str, scene: str) -> list[str]:
     line = next(x for x in text.splitlines() if x.startswith(f"| {scene} |"))
     return [cell.strip() for cell in line.strip("|").split("|")]
