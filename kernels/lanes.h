@@ -197,14 +197,23 @@ VR_INLINE vf gather(__global const VOXEL_T *vol, const Params *P, vi index)
  * sparse.h's slot_cell for a slot of the atlas. */
 typedef struct { vi b, sx, sy, sz; vf wx, wy, wz; } Cell;
 
-VR_INLINE Cell point_cell(int nx, int ny, int nz, vf x, vf y, vf z)
+/* The clamp to the points' box and the weights of every cell reader: the lower corner's point
+ * indices in *ix, *iy, *iz, the weights in the cell (its index and strides are the reader's). */
+VR_INLINE Cell clamped_cell(int nx, int ny, int nz, vf x, vf y, vf z, vi *ix, vi *iy, vi *iz)
 {
     x = vmin(vmax(x, F0), (vf)(nx - 1));
     y = vmin(vmax(y, F0), (vf)(ny - 1));
     z = vmin(vmax(z, F0), (vf)(nz - 1));
-    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
+    *ix = TO_VI(x); *iy = TO_VI(y); *iz = TO_VI(z);
     Cell c;
-    c.wx = x - TO_VF(ix); c.wy = y - TO_VF(iy); c.wz = z - TO_VF(iz);
+    c.wx = x - TO_VF(*ix); c.wy = y - TO_VF(*iy); c.wz = z - TO_VF(*iz);
+    return c;
+}
+
+VR_INLINE Cell point_cell(int nx, int ny, int nz, vf x, vf y, vf z)
+{
+    vi ix, iy, iz;
+    Cell c = clamped_cell(nx, ny, nz, x, y, z, &ix, &iy, &iz);
     c.sx = ix + 1 < nx ? V1 : V0;
     c.sy = iy + 1 < ny ? (vi)(nx) : V0;
     c.sz = iz + 1 < nz ? (vi)(nx * ny) : V0;

@@ -65,13 +65,8 @@ VR_INLINE vi slot_packet(const Grid *G, const Params *P, vi gx, vi gy, vi gz, vi
  * voxels beyond the box hold the nearest box voxel, so no edge stride is needed. */
 VR_INLINE Cell slot_cell(const Grid *G, const Params *P, vf x, vf y, vf z)
 {
-    int nx = P->dims.x, ny = P->dims.y, nz = P->dims.z;
-    x = vmin(vmax(x, F0), (vf)(nx - 1));
-    y = vmin(vmax(y, F0), (vf)(ny - 1));
-    z = vmin(vmax(z, F0), (vf)(nz - 1));
-    vi ix = TO_VI(x), iy = TO_VI(y), iz = TO_VI(z);
-    Cell q;
-    q.wx = x - TO_VF(ix); q.wy = y - TO_VF(iy); q.wz = z - TO_VF(iz);
+    vi ix, iy, iz;
+    Cell q = clamped_cell(P->dims.x, P->dims.y, P->dims.z, x, y, z, &ix, &iy, &iz);
     vi gx = ix + P->lead.x, gy = iy + P->lead.y, gz = iz + P->lead.z;
     vi uniform;
     vi slot = slot_packet(G, P, gx, gy, gz, &uniform);

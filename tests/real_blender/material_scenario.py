@@ -35,7 +35,7 @@ CYCLES_SAMPLES = 128
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender runs this file as a script
-from scenario_log import ScenarioLog
+from scenario_log import ScenarioLog, screen_box
 
 SCENARIO = ScenarioLog(OUT)
 log, fail = SCENARIO.log, SCENARIO.fail
@@ -51,10 +51,8 @@ def window_region(area):
 
 
 def box(area, window) -> dict:
-    """An area's main region on the X screen (y down; Blender's window coordinates are y up)."""
-    region = window_region(area)
-    return {"x": region.x, "y": window.height - region.y - region.height, "width": region.width,
-            "height": region.height}
+    """An area's main region on the X screen."""
+    return screen_box(window_region(area), window)
 
 
 def build_scene():

@@ -35,7 +35,7 @@ WATCHED = {"type": "VIEW_3D"}
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender runs this file as a script
-from scenario_log import ScenarioLog
+from scenario_log import ScenarioLog, screen_box
 
 SCENARIO = ScenarioLog(OUT)
 log, fail = SCENARIO.log, SCENARIO.fail
@@ -49,16 +49,10 @@ def main_area(kind: str):
     raise RuntimeError(f"no {kind} area")
 
 
-def region_box(region, window) -> dict:
-    """A region's rectangle on the X screen (y down; Blender's window coordinates are y up)."""
-    return {"x": region.x, "y": window.height - region.y - region.height, "width": region.width,
-            "height": region.height}
-
-
 def write_regions(name: str, kind: str) -> None:
     window, area, main = main_area(kind)
     sidebar = next(r for r in area.regions if r.type == "UI")
-    (OUT / name).write_text(json.dumps({"main": region_box(main, window), "sidebar": region_box(sidebar, window),
+    (OUT / name).write_text(json.dumps({"main": screen_box(main, window), "sidebar": screen_box(sidebar, window),
                                         "window": [window.width, window.height]}))
 
 
