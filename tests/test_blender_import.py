@@ -157,7 +157,8 @@ def test_non_density_grids_are_refused_and_change_nothing(cache, name, message):
 # ---------------------------------------------------------------------- broken files of every format
 def _valid_file(fmt: str, folder: Path) -> Path:
     data = (np.arange(16**3).reshape(16, 16, 16) % 200).astype(np.uint8)
-    path = folder / {"vdb": "v.vdb", "nii": "v.nii.gz", "nrrd": "v.nrrd", "npy": "v.npy", "tiff": "v.tif"}[fmt]
+    path = folder / {"vdb": "v.vdb", "nii": "v.nii.gz", "nrrd": "v.nrrd", "npy": "v.npy", "tiff": "v.tif",
+                     "mrc": "v.mrc"}[fmt]
     if fmt == "vdb":
         shutil.copy(data_file("vdb/smoke_double.vdb"), path)
     elif fmt == "nii":
@@ -168,6 +169,10 @@ def _valid_file(fmt: str, folder: Path) -> Path:
         nrrd.write(str(path), data)
     elif fmt == "npy":
         np.save(path, data)
+    elif fmt == "mrc":
+        mrcfile = pytest.importorskip("mrcfile")
+        with mrcfile.new(str(path)) as mrc:
+            mrc.set_data(data.astype(np.float32))
     else:
         tifffile = pytest.importorskip("tifffile")
         tifffile.imwrite(path, data)
@@ -175,7 +180,7 @@ def _valid_file(fmt: str, folder: Path) -> Path:
 
 
 @pytest.mark.parametrize("damage", ["truncated", "garbage"])
-@pytest.mark.parametrize("fmt", ["vdb", "nii", "nrrd", "npy", "tiff"])
+@pytest.mark.parametrize("fmt", ["vdb", "nii", "nrrd", "npy", "tiff", "mrc"])
 def test_broken_files_report_and_change_nothing(cache, tmp_path, fmt, damage):
     import bpy
 
@@ -355,3 +360,59 @@ def test_a_raw_file_imports_with_its_shape_and_without_it_says_what_to_set(cache
     assert vol.shape_xyz[::-1] == (6, 5, 4)
     np.testing.assert_array_equal(vol.to_dense().data if vol.layout == "sparse" else vol.data,
                                   data.astype(np.float32))
+
+
+def test_a_density_map_imports_in_angstrom_and_keeps_its_threshold_through_the_cache(cache, modules, tmp_path):
+    """An MRC map with a permuted axis order becomes a volume object with the voxels in place; read back
+    from the VDB it was cached as (what a later session sees), its first look is still the density map's
+    threshold a few rms above the mean."""
+    import bpy
+
+    mrcfile = pytest.importorskip("mrcfile")
+    rng = np.random.default_rng(5)
+    sections = rng.normal(0.0, 0.1, (10, 12, 14)).astype(np.float32)  # sections, rows, columns
+    sections[3:7, 4:8, 5:9] += 2.0
+    path = tmp_path / "map.mrc"
+    with mrcfile.new(str(path)) as mrc:
+        mrc.set_data(sections)
+        mrc.voxel_size = (1.2, 1.2, 1.2)
+        mrc.header.mapc, mrc.header.mapr, mrc.header.maps = 2, 3, 1  # columns y, rows z, sections x
+    obj = import_ok(bpy, path)
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    dense = vol.to_dense().data if vol.layout == "sparse" else vol.data
+    np.testing.assert_array_equal(dense, sections.transpose(1, 2, 0))  # (z, y, x) = (rows, columns, sections)
+    look = modules("core.look").preset_for(vol).meta["first_look"]
+    mean, rms = float(sections.mean()), float(sections.std())
+    assert look["threshold"] == pytest.approx(mean + 3.0 * rms, rel=1e-4), look
+
+
+def test_a_dicom_folder_of_several_series_offers_them_and_imports_the_one_chosen(cache, modules, tmp_path):
+    """The import's Series menu lists a study's series; without a choice the import is refused with each
+    series named and nothing created; a choice by index, UID or the menu imports that series; a series with
+    a missing slice is refused naming the slice, or resampled when asked."""
+    import types
+
+    import bpy
+
+    from tests.test_readers import ramp, write_dicom_series
+
+    root = tmp_path / "study"
+    root.mkdir()
+    first = write_dicom_series(root / "s1", ramp((4, 4, 5), np.uint16), number=3, description="Axial")
+    second = write_dicom_series(root / "s2", ramp((6, 4, 5), np.uint16), number=8, description="Coronal",
+                                skip=(2,))
+    ops = modules("blender.ops.import_volume")
+    items = ops.series_items(types.SimpleNamespace(filepath="", directory=str(root)), bpy.context)
+    assert [i[0] for i in items] == ["AUTO", first, second]
+    assert items[1][1] == "[0] Axial (CT, 4 slices)" and items[2][1] == "[1] Coronal (CT, 5 slices)"
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=r"holds 2 series: \[0\] 'Axial'.*\[1\] 'Coronal'"):
+        bpy.ops.volray.import_volume(directory=str(root))
+    assert scene_state(bpy) == before and listing(cache) == {}
+    obj = import_ok(bpy, "", directory=str(root), series=first)
+    assert modules("blender.volume_objects").voxels_of(obj).shape_xyz[::-1] == (4, 4, 5)
+    with pytest.raises(RuntimeError, match=r"non-uniform slice gaps.*the slice after the gap"):
+        bpy.ops.volray.import_volume(directory=str(root), series="1")
+    obj = import_ok(bpy, "", directory=str(root), series="1", resample=True)
+    vol = modules("blender.volume_objects").voxels_of(obj)
+    assert vol.shape_xyz[::-1] == (6, 4, 5), "the missing slice is resampled back"

@@ -44,6 +44,24 @@ def write_nifti(path, zyx, affine=None, slope=None, inter=None):
     return path
 
 
+def write_mrc(path, sections, voxel=(1.5, 2.0, 2.5), order=(1, 2, 3), **header):
+    """An MRC map of ``sections`` (sections, rows, columns) with the axis order MAPC, MAPR, MAPS = ``order``
+    and header fields set after the data (mrcfile computes the statistics from it)."""
+    import mrcfile
+
+    with mrcfile.new(str(path), overwrite=True, compression="gzip" if str(path).endswith(".gz") else None) as mrc:
+        mrc.set_data(np.ascontiguousarray(sections))
+        mrc.voxel_size = voxel
+        mrc.header.mapc, mrc.header.mapr, mrc.header.maps = order
+        for key, value in header.items():
+            target, _, field = key.partition("__")
+            if field:
+                setattr(getattr(mrc.header, target), field, value)
+            else:
+                setattr(mrc.header, key, value)
+    return path
+
+
 def write_dicom_series(
     folder,
     zyx,
@@ -79,6 +97,9 @@ def write_dicom_series(
         ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
         ds.Modality, ds.SeriesInstanceUID, ds.SeriesNumber = "CT", uid, number
         ds.StudyInstanceUID, ds.SeriesDescription = "1.2.3.4", description
+        # what a DICOMDIR's patient and study records need (pydicom's FileSet refuses a file without them)
+        ds.PatientID, ds.PatientName, ds.StudyID, ds.AccessionNumber = "P1", "Test^Patient", "1", "A1"
+        ds.StudyDate, ds.StudyTime = "20260101", "120000"
         ds.InstanceNumber = len(zyx) - k  # deliberately reversed: order must come from positions
         ds.ImagePositionPatient = [1.5, -2.0, round(z0 + k * gap, 4)]
         ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
@@ -204,10 +225,12 @@ def test_dicom_mixed_series_needs_a_choice(tmp_path):
     folder = tmp_path / "mixed"
     first = write_dicom_series(folder, ramp((4, 4, 5), np.uint16), number=3, description="first")
     second = write_dicom_series(folder, ramp((5, 4, 5), np.uint16) + 7, number=8, description="second")
-    with pytest.raises(ReaderError, match="holds 2 series.*pass series="):
+    with pytest.raises(ReaderError, match=r"holds 2 series: \[0\] .first. \(CT, 4 slices of 4x5, number 3.*choose one"):
         read_volume(folder)
     assert read_volume(folder, series=second).data.shape == (5, 4, 5)
-    assert read_volume(folder, series=3).info["series_uid"] == first
+    assert read_volume(folder, series="3").info["series_uid"] == first  # its SeriesNumber
+    assert read_volume(folder, series=1).info["series_uid"] == second  # its index in the listing
+    assert read_volume(folder, series="SECOND").info["series_uid"] == second  # its description
     listed = list_grids(folder)
     assert [s["uid"] for s in listed] == [first, second] and [s["slices"] for s in listed] == [4, 5]
     one_file = next(p for p in sorted(folder.iterdir()))
@@ -380,6 +403,7 @@ def _valid_files(root: Path) -> dict[str, tuple[Path, dict]]:
         "nrrd": (root / "f.nrrd", {}),
         "tiff": (root / "f.tif", {}),
         "raw": (root / "f.raw", {"shape": SHAPE, "dtype": "int16"}),
+        "mrc": (write_mrc(root / "f.mrc", data.astype(np.float32)), {}),
     }
     np.save(files["npy"][0], data)
     np.savez_compressed(files["npz"][0], v=data)
@@ -397,7 +421,7 @@ def valid_files(tmp_path_factory):
     return _valid_files(tmp_path_factory.mktemp("valid"))
 
 
-@pytest.mark.parametrize("fmt", ["nifti", "niftigz", "npy", "npz", "nrrd", "tiff", "raw", "dicom"])
+@pytest.mark.parametrize("fmt", ["nifti", "niftigz", "npy", "npz", "nrrd", "tiff", "raw", "dicom", "mrc"])
 @settings(
     max_examples=50,
     deadline=None,

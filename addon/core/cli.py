@@ -11,10 +11,12 @@ three share options, output and errors:
 * ``evic``: EVIC of each volume as JSON on stdout (and ``--json`` when given).
 
 The JSON is ``docs/results-format.md``'s.  A VOLUME is a file or folder a Volray reader accepts
-(``--raw-*`` give a headerless raw file its layout, ``--grid`` picks a VDB grid), or
+(``--raw-*`` give a headerless raw file its layout, ``--grid`` picks a VDB grid, ``--series`` a DICOM
+series and ``--resample`` resamples one with uneven gaps), or
 ``sample:NAME[:N]`` for a generated sample.  Bad input ends with one line on stderr and exit status
-2, and nothing is written (a device named that is not there counts as bad input); a kernel the
-OpenCL driver fails to build is one line and exit status 1.
+2 (a DICOM folder of several series without ``--series``: that line, then one per series), and nothing
+is written (a device named that is not there counts as bad input); a kernel the OpenCL driver fails to
+build is one line and exit status 1.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import KernelBuildError, VolrayError
+from .errors import KernelBuildError, SeriesChoiceError, VolrayError
 
 #: Exit status of bad input (as argparse uses).
 BAD_INPUT = 2
@@ -50,6 +52,11 @@ def _volume_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--raw-dtype", choices=RAW_TYPES, default="uint8", help="voxel type of a raw file")
     parser.add_argument("--raw-endian", choices=("little", "big"), default="little")
     parser.add_argument("--raw-offset", type=int, default=0, help="header bytes before a raw file's voxels")
+    parser.add_argument("--series", default=None, metavar="INDEX|UID|DESCRIPTION",
+                        help="which series of a DICOM folder that holds several (its index in the listing a "
+                             "folder without --series prints, its SeriesInstanceUID or its description)")
+    parser.add_argument("--resample", action="store_true",
+                        help="resample a DICOM series with uneven slice gaps onto its usual gap (else refused)")
     parser.add_argument("--device", default=None, help="gpu, cpu, P:D or a device-name substring")
 
 
@@ -131,6 +138,11 @@ def reader_options(path: str, args) -> dict:
     fmt = detect_format(path)
     if fmt == "vdb" and args.grid:
         return {"grid": args.grid}
+    if fmt == "dicom":
+        options = {"resample": True} if args.resample else {}
+        if args.series is not None:  # digits are the listing's index; anything else a UID or description
+            options["series"] = int(args.series) if args.series.strip().isdigit() else args.series
+        return options
     if fmt == "raw":
         if args.raw_shape is None:
             raise VolrayError(f"{path} is a headerless raw file: give --raw-shape Z Y X (and --raw-dtype)")
@@ -163,7 +175,16 @@ def load_volumes(specs: list[str], args):
 
 
 def failed(prog: str, exc: Exception) -> int:
-    """One line on stderr; the exit status: 1 when the driver failed to build a kernel, 2 for bad input."""
+    """One line on stderr (a DICOM folder of several series: one line, then one per series); the exit
+    status: 1 when the driver failed to build a kernel, 2 for bad input."""
+    if isinstance(exc, SeriesChoiceError):
+        from .volumes.readers.dicom import series_line
+
+        print(f"{prog}: error: {exc.folder} holds {len(exc.series)} series; choose one with --series "
+              "INDEX|UID|DESCRIPTION:", file=sys.stderr)
+        for entry in exc.series:
+            print(f"  {series_line(entry)}", file=sys.stderr)
+        return BAD_INPUT
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     print(f"{prog}: error: {first}", file=sys.stderr)
     return DEVICE_FAILED if isinstance(exc, KernelBuildError) else BAD_INPUT

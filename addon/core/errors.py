@@ -20,6 +20,19 @@ class ReaderError(VolrayError):
     """A file could not be read as a volume (missing, corrupt, unsupported)."""
 
 
+class SeriesChoiceError(ReaderError):
+    """A folder holds several DICOM series and none was chosen (or the choice matches none).
+
+    ``series`` lists them (``list_dicom_series``'s entries: index, uid, number, description, modality,
+    slices, rows, columns), so a command line can print one line per series and a panel can offer them.
+    """
+
+    def __init__(self, message: str, folder: str, series: list[dict]) -> None:
+        super().__init__(message)
+        self.folder = folder
+        self.series = series
+
+
 class TransferFunctionError(VolrayError):
     """A transfer function or preset is malformed or unknown."""
 

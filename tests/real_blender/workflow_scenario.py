@@ -67,11 +67,23 @@ def write_formats(data: np.ndarray) -> dict[str, tuple[Path, dict]]:
         tifffile.imwrite(folder / f"slice{k}.tif", plane)
     files["tiff_folder"] = (folder, {})
     files["dicom"] = (write_dicom(data, FILES / "dicom"), {})
+    files["mrc"] = (write_mrc(data, FILES / "shell.mrc"), {})
     vdb_io = module("core.volumes.vdb_io")
     volume_module = module("core.volumes.volume")
     vdb_io.write_vdb(volume_module.Volume(data.astype(np.float32), name="shell"), FILES / "shell.vdb")
     files["vdb"] = (FILES / "shell.vdb", {})
     return files
+
+
+def write_mrc(data: np.ndarray, path: Path) -> Path:
+    """A density map with its sections along x (MAPC, MAPR, MAPS = 2, 3, 1: columns y, rows z), as
+    crystallographic programs write them: the reader must transpose it back."""
+    import mrcfile  # one of the extension's own wheels
+
+    with mrcfile.new(str(path), overwrite=True) as mrc:
+        mrc.set_data(np.ascontiguousarray(data.transpose(2, 0, 1)))  # (sections x, rows z, columns y), uint16
+        mrc.header.mapc, mrc.header.mapr, mrc.header.maps = 2, 3, 1
+    return path
 
 
 def write_dicom(data: np.ndarray, folder: Path) -> Path:

@@ -3,19 +3,73 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty, IntVectorProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, IntVectorProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from .common import report_error
 
 #: What the file browser and drag and drop accept.
-EXTENSIONS = ".vdb;.nii;.nii.gz;.nrrd;.nhdr;.npy;.npz;.tif;.tiff;.dcm;.raw;.bin"
+EXTENSIONS = ".vdb;.nii;.nii.gz;.nrrd;.nhdr;.npy;.npz;.tif;.tiff;.dcm;.raw;.bin;.mrc;.map;.ccp4;.mrc.gz;.map.gz;.ccp4.gz"
 #: Voxel types of headerless raw files (the raw reader takes any numpy one; these are the usual).
 RAW_TYPES = ("uint8", "uint16", "int16", "uint32", "int32", "float32", "float64")
 
+#: The series of the DICOM folders the file browser has shown: folder -> (its mtime, the enum items).
+#: Blender keeps no reference to the strings an items callback returns, so they must live here; the
+#: headers are read once per folder (and again when it changes), not on every redraw.
+_SERIES_ITEMS: dict[str, tuple[int, list]] = {}
+_AUTO_SERIES = ("AUTO", "Automatic", "The folder's only series (a folder of several asks for one)")
+
+
+def dicom_folder(path: str) -> str | None:
+    """The DICOM folder a chosen path (a folder, a slice or a DICOMDIR) stands for; None when it is not one."""
+    import os
+
+    from ...core.volumes.readers import detect_format
+
+    if not path:
+        return None
+    path = bpy.path.abspath(path)
+    try:
+        if detect_format(path) != "dicom":
+            return None
+    except Exception:  # noqa: BLE001 - a path being typed, a folder that cannot be listed: not DICOM (yet)
+        return None
+    return path if os.path.isdir(path) else os.path.dirname(path)
+
+
+def _series_label(entry: dict) -> str:
+    """A series as the menu shows it: ``[index] description (modality, slices)``."""
+    return f"[{entry['index']}] {entry['description'] or entry['uid']} ({entry['modality']}, {entry['slices']} slices)"
+
+
+def series_items(self, context):
+    """The series of the chosen DICOM folder, for the Series menu (its entries' UIDs as identifiers)."""
+    import os
+
+    folder = dicom_folder(self.filepath if self.filepath and os.path.isfile(bpy.path.abspath(self.filepath))
+                          else self.directory)
+    if folder is None:
+        return [_AUTO_SERIES]
+    try:
+        stamp = os.stat(folder).st_mtime_ns
+    except OSError:
+        return [_AUTO_SERIES]
+    cached = _SERIES_ITEMS.get(folder)
+    if cached is None or cached[0] != stamp:
+        from ...core.volumes.readers import list_grids
+        from ...core.volumes.readers.dicom import series_line
+
+        try:
+            listing = list_grids(folder, format="dicom")
+        except Exception:  # noqa: BLE001 - an unreadable folder offers nothing to choose; the import reports it
+            listing = []
+        items = [_AUTO_SERIES] + [(e["uid"], _series_label(e), series_line(e)) for e in listing]
+        _SERIES_ITEMS[folder] = cached = (stamp, items)
+    return cached[1]
+
 
 class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
-    """Import a volume (VDB, NIfTI, NRRD, DICOM folder, TIFF stack, NumPy, raw) as a volume object"""
+    """Import a volume (VDB, NIfTI, NRRD, DICOM folder, TIFF stack, MRC map, NumPy, raw) as a volume object"""
 
     bl_idname = "volray.import_volume"
     bl_label = "Import Volume (Volray)"
@@ -37,6 +91,14 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
     raw_endian: EnumProperty(name="Raw Byte Order", items=[("little", "Little Endian", ""),
                                                          ("big", "Big Endian", "")], default="little")
     raw_offset: IntProperty(name="Raw Header Bytes", default=0, min=0, description="Bytes to skip before the voxels")
+    series_choice: EnumProperty(name="Series", items=series_items,
+                                description="Which series of a DICOM folder that holds several")
+    series: StringProperty(name="Series (Index, UID or Description)", default="",
+                           description="A DICOM series by its index in the folder's listing, its UID or its "
+                                       "description (scripts); empty: the Series menu's choice")
+    resample: BoolProperty(name="Resample Uneven Slices", default=False,
+                           description="Resample a DICOM series with uneven slice gaps (a missing slice) onto its "
+                                       "usual gap, instead of refusing it")
     scale: FloatProperty(name="Scale", default=0.0, min=0.0, soft_max=10.0,
                          description="Blender units per data unit (0: automatic, 0.01 for data larger than 20 "
                                      "units such as CT in millimetres, else 1)")
@@ -50,6 +112,9 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
         grids.prop(self, "grid")
         grids.prop(self, "grid_index")
         grids.prop(self, "levelset")
+        dicom = layout.column(heading="DICOM")
+        dicom.prop(self, "series_choice")
+        dicom.prop(self, "resample")
         raw = layout.column(heading="Raw (.raw, .bin)")
         raw.prop(self, "raw_shape")
         raw.prop(self, "raw_dtype")
@@ -78,6 +143,12 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
             options.update(shape=tuple(self.raw_shape), dtype=self.raw_dtype, endian=self.raw_endian,
                            offset=self.raw_offset)
         try:
+            if dicom_folder(path) is not None:
+                choice = self.series.strip() or (self.series_choice if self.series_choice != "AUTO" else "")
+                if choice:  # digits: the listing's index, as the command line's --series
+                    options["series"] = int(choice) if choice.isdigit() else choice
+                if self.resample:
+                    options["resample"] = True
             plan = prepare_import(bpy.path.abspath(path), cache_dir(context), **options)
             scale = self.scale or (0.01 if max(plan.volume.extent) > 20.0 else 1.0)
             obj = create_volume_object(context, plan, scale)

@@ -37,6 +37,8 @@ TAIL = 0.01
 SPIKE = 4.0
 #: The onset is never moved above this (the object must keep some range to be seen in).
 MAX_ONSET = 0.9
+#: A density map's first threshold: this many rms (standard deviations) above its mean.
+THRESHOLD_RMS = 3.0
 
 
 def histogram(volume, bins: int = BINS) -> np.ndarray:
@@ -160,6 +162,14 @@ def _fit(tf: TransferFunction, volume) -> TransferFunction:
     else:
         valley, how = first_valley(hist)
     new = float(min(MAX_ONSET, max(valley, onset)))
+    return _stretched(tf, onset, new, {
+        **measured, "reason": f"the background mode {mode_value:.3f} lies above the preset's onset {onset:.3f} (it "
+                              f"would show as fog): onset moved to {new:.3f}, {how}"})
+
+
+def _stretched(tf: TransferFunction, onset: float, new: float, measured: dict) -> TransferFunction:
+    """``tf`` (normalised) with its value axis stretched so that its clear range ends at ``new`` instead of
+    ``onset``: the points below the onset scaled into ``[0, new]``, the others into ``[new, 1]``."""
     pts = np.asarray(tf.points, dtype=np.float64).copy()
     x = pts[:, 0]
     if onset > 0:
@@ -167,11 +177,26 @@ def _fit(tf: TransferFunction, volume) -> TransferFunction:
     else:
         x = new + x * (1.0 - new)
     pts[:, 0] = x
-    meta = {**measured, "kept": False, "onset": new,
-            "reason": f"the background mode {mode_value:.3f} lies above the preset's onset {onset:.3f} (it would "
-                      f"show as fog): onset moved to {new:.3f}, {how}"}
+    meta = {**measured, "kept": False, "onset": new}
     return TransferFunction(points=tuple(map(tuple, pts)), space=tf.space, unit_step=tf.unit_step,
                             name=f"{tf.name} (onset {new:.2f})", meta={**tf.meta, "first_look": meta})
+
+
+def density_threshold(tf: TransferFunction, volume) -> TransferFunction:
+    """``tf`` with its onset at :data:`THRESHOLD_RMS` rms above the mean of a density map (what its reader
+    kept in ``info``: ``map_mean``, ``map_rms``), as density map viewers set their first threshold; the
+    histogram's choice (:func:`fit_onset`) where the map has no spread."""
+    mean, rms = volume.info.get("map_mean"), volume.info.get("map_rms")
+    lo, hi = volume.value_range
+    if mean is None or rms is None or not rms > 0 or not hi > lo:
+        return fit_onset(tf, volume)
+    level = mean + THRESHOLD_RMS * rms
+    new = float(np.clip(volume.normalize_value(level), 0.0, MAX_ONSET))
+    onset = preset_onset(tf, volume)
+    return _stretched(tf, onset, new, {
+        "preset_onset": onset, "threshold": level, "map_mean": mean, "map_rms": rms,
+        "reason": f"a density map: onset at the mean {mean:.4g} + {THRESHOLD_RMS:g} rms ({rms:.4g}) = {level:.4g} "
+                  f"({new:.3f} of the value range), as density map viewers set their first threshold"})
 
 
 def _with_meta(tf: TransferFunction, first_look: dict) -> TransferFunction:
@@ -183,7 +208,8 @@ def preset_for(volume) -> TransferFunction:
     """A sensible preset for a volume: CT in Hounsfield units gets a CT window.
 
     Hounsfield data shows as a minimum near or below -1000 (air); other
-    volumes get the industrial-CT ramp on the normalised axis, fog volumes
+    volumes get the industrial-CT ramp on the normalised axis, density maps (MRC) the density-map
+    ramp with its onset a few rms above the map's mean (:func:`density_threshold`), fog volumes
     (float data starting at 0 with mostly empty space) the smoke preset, except
     a scan that Volray itself converted to a ``.vdb`` (it keeps its scan ramp).  The
     opacity onset then comes from the volume's histogram, so a background that is
@@ -191,6 +217,8 @@ def preset_for(volume) -> TransferFunction:
     decision is in ``meta["first_look"]``).
     """
     lo, hi = volume.value_range
+    if "mrc" in (volume.info.get("format"), volume.info.get("volray_source_format")):
+        return density_threshold(preset("density-map"), volume)
     if lo <= -500 and hi >= 300:
         base = preset("ct-soft-tissue")
     elif (volume.info.get("grid_class") == "fog volume" or volume.info.get("format") == "vdb") \

@@ -232,6 +232,12 @@ PRESETS: dict[str, dict] = {
         "space": "normalized", "description": "fog volumes such as simulated smoke: grey, mostly translucent",
         "points": [[0.0, 0.9, 0.9, 0.9, 0], [0.02, 0.9, 0.9, 0.9, 0.01], [1.0, 1.0, 1.0, 1.0, 0.5]],
     },
+    "density-map": {
+        "space": "normalized", "description": "cryo-EM and crystallographic density maps: clear up to the "
+                                              "threshold, then a golden surface-like rise",
+        "points": [[0.0, 0.9, 0.75, 0.45, 0], [0.2, 0.9, 0.75, 0.45, 0], [0.24, 0.95, 0.82, 0.55, 0.35],
+                   [0.5, 1.0, 0.9, 0.7, 0.7], [1.0, 1.0, 1.0, 0.9, 0.9]],
+    },
     "grayscale": {
         "space": "normalized", "description": "linear grey ramp, opacity rising with value",
         "points": [[0.0, 0, 0, 0, 0], [1.0, 1, 1, 1, 0.5]],

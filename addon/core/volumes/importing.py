@@ -105,6 +105,10 @@ def prepare_import(path: str | Path, cache_dir: str | Path, **options) -> Import
         return ImportPlan(volume=volume, vdb_path=target, grid="density", created=False, source=source,
                           notes=["reused the cached VDB with the same content"])
     metadata = {"volray_source": str(source), "volray_options": json.dumps(options, default=str),
-                "volray_value_min": float(volume.value_range[0]), "volray_value_max": float(volume.value_range[1])}
+                "volray_value_min": float(volume.value_range[0]), "volray_value_max": float(volume.value_range[1]),
+                "volray_source_format": str(volume.info.get("format", ""))}
+    for key in ("map_mean", "map_rms"):  # a density map's statistics: its first look in a later session
+        if volume.info.get(key) is not None:
+            metadata[f"volray_{key}"] = float(volume.info[key])
     write_vdb(volume, target, metadata)
     return ImportPlan(volume=volume, vdb_path=target, grid="density", created=True, source=source)

@@ -411,10 +411,11 @@ def _read_sparse(path, entry, entries, found, spacing, origin_of, notes, transfo
 
 
 def _converted_from(found) -> dict:
-    """``volray_source`` (and its dtype) when Volray wrote this file from another format, else nothing.
+    """``volray_source`` (and its dtype and format, and a density map's mean and rms) when Volray wrote
+    this file from another format, else nothing.
 
     A converted scan is a fog grid too; knowing what it was keeps its first look (a CT ramp, not
-    smoke) the same in a later session that reads it back from the cache.
+    smoke; a density map's threshold) the same in a later session that reads it back from the cache.
     """
     try:
         meta = dict(found.metadata)
@@ -422,7 +423,14 @@ def _converted_from(found) -> dict:
         return {}
     if "volray_source" not in meta:
         return {}
-    return {"volray_source": str(meta["volray_source"]), "volray_source_dtype": str(meta.get("volray_source_dtype"))}
+    found_info = {"volray_source": str(meta["volray_source"]),
+                  "volray_source_dtype": str(meta.get("volray_source_dtype"))}
+    if meta.get("volray_source_format"):
+        found_info["volray_source_format"] = str(meta["volray_source_format"])
+    for key in ("map_mean", "map_rms"):
+        if f"volray_{key}" in meta:
+            found_info[key] = float(meta[f"volray_{key}"])
+    return found_info
 
 
 def _nonfinite_kinds(volume: SparseVolume) -> tuple[int, int]:

@@ -7,7 +7,7 @@ one-line message (what, where, what to do): unexpected exceptions from the
 format libraries are wrapped, never let through.
 
 Each reader module imports its library (nibabel, pynrrd, pydicom, tifffile,
-openvdb) inside its functions, so a user who never opens DICOM never loads
+mrcfile, openvdb) inside its functions, so a user who never opens DICOM never loads
 pydicom.
 """
 
@@ -27,6 +27,7 @@ _FORMATS = {
     "nrrd": (".nrrd", "read_nrrd", None, "NRRD"),
     "dicom": (".dicom", "read_dicom", "list_dicom_series", "DICOM series"),
     "tiff": (".tiff", "read_tiff", None, "TIFF stack"),
+    "mrc": (".mrc", "read_mrc", None, "MRC map"),
     "npy": (".arrays", "read_npy", None, "NumPy .npy"),
     "npz": (".arrays", "read_npz", "list_npz_arrays", "NumPy .npz"),
     "raw": (".raw", "read_raw", None, "raw volume"),
@@ -36,6 +37,12 @@ _FORMATS = {
 #: Extensions (lower case, longest first) and the format each one means.
 EXTENSIONS = (
     (".nii.gz", "nifti"),
+    (".mrc.gz", "mrc"),
+    (".map.gz", "mrc"),
+    (".ccp4.gz", "mrc"),
+    (".mrc.bz2", "mrc"),
+    (".map.bz2", "mrc"),
+    (".ccp4.bz2", "mrc"),
     (".nii", "nifti"),
     (".nrrd", "nrrd"),
     (".nhdr", "nrrd"),
@@ -47,13 +54,17 @@ EXTENSIONS = (
     (".raw", "raw"),
     (".bin", "raw"),
     (".vdb", "vdb"),
+    (".mrc", "mrc"),
+    (".map", "mrc"),
+    (".ccp4", "mrc"),
 )
 
 __all__ = ["EXTENSIONS", "detect_format", "list_grids", "read_volume", "reader_options"]
 
 
 def detect_format(path: str) -> str:
-    """Name the format of ``path``: ``nifti``, ``nrrd``, ``dicom``, ``tiff``, ``npy``, ``npz``, ``raw`` or ``vdb``.
+    """Name the format of ``path``: ``nifti``, ``nrrd``, ``dicom``, ``tiff``, ``mrc``, ``npy``, ``npz``, ``raw`` or
+    ``vdb``.
 
     A folder is a DICOM series when it holds DICOM slices, else a TIFF stack
     when it holds ``.tif`` files.  A file goes by its extension.
@@ -96,7 +107,7 @@ def read_volume(path: str, **options) -> Volume:
     **options
         ``format`` forces a format (e.g. ``format="raw"`` for a ``.dat`` file);
         the rest go to the reader: ``name`` for all; ``frame``, ``canonical``
-        (NIfTI); ``series`` (DICOM); ``spacing``, ``origin`` (TIFF, npy, npz,
+        (NIfTI); ``frame`` (MRC); ``series`` (DICOM); ``spacing``, ``origin`` (TIFF, npy, npz,
         raw); ``key`` (npz); ``shape``, ``dtype``, ``endian``, ``offset``
         (raw); ``grid``, ``index``, ``levelset`` (VDB).  See ``docs/formats.md``.
 
@@ -172,7 +183,9 @@ def _function(fmt: str, slot: int):
 
 
 def _folder_format(path: str) -> str:
-    """``dicom`` or ``tiff`` for a folder, by what it holds."""
+    """``dicom`` or ``tiff`` for a folder, by what it holds: DICOM slices (or a DICOMDIR) in it, else
+    TIFF files in it, else DICOM slices in its subfolders (a study folder with a folder per series)."""
+    from .dicom import dicom_files
     from .tiff import tiff_files
 
     entries = [os.path.join(path, n) for n in sorted(os.listdir(path))]
@@ -182,6 +195,11 @@ def _folder_format(path: str) -> str:
             return "dicom"
     if tiff_files(path):
         return "tiff"
+    try:
+        if any(_looks_dicom(file) for file in dicom_files(path)):
+            return "dicom"
+    except ReaderError:  # too many files to be a study: not a DICOM folder either
+        pass
     raise ReaderError(f"folder {path} holds no DICOM slices and no .tif files; give a series folder or a file")
 
 
