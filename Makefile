@@ -2,8 +2,10 @@
 #
 #   make setup      .venv     Python 3.11, bpy 5.0.1 (Blender 4.2-5.0 line), numpy 1
 #   make setup-313  .venv313  Python 3.13, bpy 5.3.0 (Blender 5.1+ line),   numpy 2
+#   make setup-45   .venv45   Python 3.11, bpy 4.5.18 (4.5 LTS),            numpy 1
+#   make setup-42   .venv42   Python 3.11, bpy 4.2.23 (4.2 LTS),            numpy 1, Debian's pyopenvdb (as root: apt)
 #   make test       the suite on .venv, without tests marked perf or heavy
-#   make test-all   make test, then the same suite on .venv313 (what CI runs, via .ci/run)
+#   make test-all   make test, then the same suite on .venv313, .venv45 and .venv42 (what CI runs, via .ci/run)
 #   make extension  download the bundled wheels and build dist/volray-<version>-<platform>.zip
 #   make test-heavy the tests marked heavy (docs/robustness.md)
 #   make test-intel tests/test_intel_cpu.py in .venv-bench, which has Intel's CPU OpenCL runtime (not in CI)
@@ -20,6 +22,8 @@ SHELL := /bin/bash
 
 VENV := .venv
 VENV313 := .venv313
+VENV45 := .venv45
+VENV42 := .venv42
 PY := $(VENV)/bin/python
 PY313 := $(VENV313)/bin/python
 PYTEST_MARKERS ?= not perf and not heavy and not real_blender
@@ -28,10 +32,13 @@ PIP_INSTALL := -m pip install --progress-bar off --disable-pip-version-check
 
 REQS_COMMON := requirements-extension.txt requirements-dev.txt
 
-.PHONY: setup setup-313 test test-313 test-all test-heavy test-intel test-blender screenshots lint demo extension clean distclean
+.PHONY: setup setup-313 setup-45 setup-42 test test-313 test-45 test-42 test-all test-heavy test-intel test-blender \
+	screenshots lint demo extension clean distclean
 
 setup: $(VENV)/.volray-setup
 setup-313: $(VENV313)/.volray-setup
+setup-45: $(VENV45)/.volray-setup
+setup-42: $(VENV42)/.volray-setup
 
 # $(call make_venv,DIR,X.Y,REQUIREMENTS): create DIR with Python X.Y unless it already runs that
 # version, then install REQUIREMENTS (pip leaves what is already satisfied alone).
@@ -52,13 +59,31 @@ $(VENV)/.volray-setup: requirements.txt $(REQS_COMMON)
 $(VENV313)/.volray-setup: requirements-313.txt $(REQS_COMMON)
 	$(call make_venv,$(VENV313),3.13,requirements-313.txt)
 
+$(VENV45)/.volray-setup: requirements-45.txt $(REQS_COMMON)
+	$(call make_venv,$(VENV45),3.11,requirements-45.txt)
+
+# Blender 4.2's wheel has no OpenVDB Python module: Debian's is linked in before the stamp is written.
+$(VENV42)/.volray-setup: requirements-42.txt $(REQS_COMMON) tools/pyopenvdb_debian.sh
+	@rm -f $@
+	$(call make_venv,$(VENV42),3.11,requirements-42.txt)
+	@rm -f $@
+	tools/pyopenvdb_debian.sh $(VENV42)
+	@touch $@
+
 test: setup
 	$(PY) -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
 
 test-313: setup-313
 	$(PY313) -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
 
-test-all: test test-313
+# The LTS lines the manifest's blender_version_min promises (docs/compatibility.md).
+test-45: setup-45
+	$(VENV45)/bin/python -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
+
+test-42: setup-42
+	$(VENV42)/bin/python -m pytest -m "$(PYTEST_MARKERS)" $(PYTEST_ARGS)
+
+test-all: test test-313 test-45 test-42
 
 # The slow or memory-hungry cases (4096^2 image, 200-render soak...): docs/robustness.md lists them.
 test-heavy: setup
@@ -82,11 +107,11 @@ extension: setup
 
 clean:
 	rm -rf dist out .pytest_cache .ruff_cache
-	find . -path ./.venv -prune -o -path ./.venv313 -prune -o -name __pycache__ -type d -prune \
-	    -exec rm -rf {} +
+	find . -path ./.venv -prune -o -path ./.venv313 -prune -o -path ./.venv45 -prune -o -path ./.venv42 -prune \
+	    -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean
-	rm -rf $(VENV) $(VENV313) wheels
+	rm -rf $(VENV) $(VENV313) $(VENV45) $(VENV42) wheels
 
 # make bench: the benchmark suite (docs/benchmarks.md): .venv-bench (VTK, matplotlib) and docs/results/, < 30 min.
 VENV_BENCH := .venv-bench

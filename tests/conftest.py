@@ -56,6 +56,32 @@ def pytest_configure(config: pytest.Config) -> None:
     config.pluginmanager.register(_RootIsNotATestPackage(), "volray-root-is-not-a-package")
 
 
+#: The session's exit status, for :func:`pytest_unconfigure`.
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Leave at once after the report where bpy 4.x was loaded: its process can hang at exit.
+
+    Seen with bpy 4.5.18 after the whole suite: a C++ global's destructor destroys the condition
+    variable Blender's ``delayed_close`` thread still waits on, and glibc's ``pthread_cond_destroy``
+    then waits for that waiter for ever (docs/compatibility.md). Everything is reported and written
+    by now; only the user folder is removed first, since ``os._exit`` runs no ``atexit`` handler.
+    """
+    bpy = sys.modules.get("bpy")
+    if bpy is None or not _EXIT_STATUS or tuple(bpy.app.version) >= (5, 0, 0):
+        return
+    shutil.rmtree(_USER_RESOURCES, ignore_errors=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_EXIT_STATUS[-1])
+
+
 def _raise_first(errors: list[BaseException], what: str) -> None:
     if errors:
         raise RuntimeError(f"{what} failed: {errors[0]!r}") from errors[0]

@@ -21,7 +21,8 @@ import addon_utils
 import bmesh
 import numpy as np
 
-bpy.utils.expose_bundled_modules()
+if hasattr(bpy.utils, "expose_bundled_modules"):  # Blender 4.4+: `import openvdb`; before, pyopenvdb
+    bpy.utils.expose_bundled_modules()
 out = Path(sys.argv[1])
 repo = Path(tempfile.mkdtemp(prefix="volray-fluid-repo-"))
 (repo / "volray").symlink_to(ROOT, target_is_directory=True)

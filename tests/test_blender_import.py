@@ -109,9 +109,23 @@ def test_nan_voxels_are_counted_reported_and_render_transparent(cache, capfd):
     assert listing(cache) == {}
 
 
+def lacks_double_grids(modules) -> bool:
+    """Whether this Blender's OpenVDB module was built without double grids (Debian's pyopenvdb, which
+    the Blender 4.2 environment uses: docs/compatibility.md); the listing then comes from the header."""
+    entries = modules("core.volumes.vdb_io").list_vdb_grids(str(data_file("vdb/smoke_double.vdb")))
+    return "listed_by" in entries[0]
+
+
 def test_double_grid_imports(cache, modules):
     import bpy
 
+    if lacks_double_grids(modules):  # refused with what to do, and nothing made
+        before = scene_state(bpy)
+        with pytest.raises(RuntimeError, match=r"is a double grid, which this OpenVDB module \(pyopenvdb, built "
+                                               r"without that type\) cannot load; save it as a float grid"):
+            bpy.ops.volray.import_volume(filepath=str(data_file("vdb/smoke_double.vdb")))
+        assert scene_state(bpy) == before and listing(cache) == {}
+        return
     obj = import_ok(bpy, data_file("vdb/smoke_double.vdb"))
     vol = modules("blender.volume_objects").voxels_of(obj)
     assert vol.dtype == np.float64 and vol.shape_xyz[::-1] == (64, 64, 128) and vol.layout == "sparse"
@@ -214,10 +228,12 @@ def test_ct_imports_with_its_physical_size(cache, modules, name, size_mm):
     scale = obj.scale[0]
     assert scale == pytest.approx(0.01), "data over 20 units (millimetres) comes in at 1 cm per mm"
     assert np.allclose(world_box_size(modules, obj), expected * scale, rtol=1e-5)
-    # Blender's own bounds cover the box, rounded up to whole 8-voxel blocks.
+    # Blender's own bounds cover the box, rounded up to whole 8-voxel blocks (before 5.0 they join the
+    # voxels' centres, half a voxel in from each face: docs/compatibility.md).
     bounds = np.array(obj.bound_box)
     blender_size = (bounds.max(axis=0) - bounds.min(axis=0)) * scale
-    assert (blender_size >= expected * scale - 1e-4).all()
+    covered = expected if bpy.app.version >= (5, 0, 0) else expected - np.array(vol.spacing)
+    assert (blender_size >= covered * scale - 1e-4).all()
     assert (blender_size <= (expected + 8 * np.array(vol.spacing)) * scale + 1e-4).all()
     assert len(listing(cache)) == 1, "converted once into the cache folder"
 
@@ -288,14 +304,14 @@ def test_a_volume_object_blender_made_renders_too(cache, modules):
     """A volume object that did not come through Volray (no custom properties) is read by its active grid."""
     import bpy
 
-    path = data_file("vdb/smoke_double.vdb")
+    path = data_file("vdb/smoke1.vdb" if lacks_double_grids(modules) else "vdb/smoke_double.vdb")
     data = bpy.data.volumes.new("plain")
     data.filepath = str(path)
     obj = bpy.data.objects.new("plain", data)
     bpy.context.collection.objects.link(obj)
     objects = modules("blender.volume_objects")
     assert objects.is_volray_volume(obj)
-    assert objects.voxels_of(obj).shape_xyz[::-1] == (64, 64, 128)
+    assert objects.voxels_of(obj).shape_xyz[::-1] == modules("core.volumes").read_volume(path).shape_xyz[::-1]
 
 
 def test_a_large_sparse_vdb_is_previewed_rendered_benchmarked_and_measured_as_bricks(cache, modules, tmp_path):
@@ -416,3 +432,41 @@ def test_a_dicom_folder_of_several_series_offers_them_and_imports_the_one_chosen
     obj = import_ok(bpy, "", directory=str(root), series="1", resample=True)
     vol = modules("blender.volume_objects").voxels_of(obj)
     assert vol.shape_xyz[::-1] == (6, 4, 5), "the missing slice is resampled back"
+
+
+def test_a_microscopy_stack_imports_an_object_per_channel_each_a_sequence_over_time(cache, modules, tmp_path):
+    """A 2-channel OME-TIFF of 3 time points: two volume objects named after their channels, each a
+    Blender volume sequence whose frame f is that time point's voxels, each with its own first look; a
+    failure part way leaves nothing behind."""
+    import bpy
+
+    from tests.test_tiff_channels import tczyx, write_ome
+
+    data = tczyx()
+    data[:, 1] += 20000  # the second channel's background is far from the first's: their ramps differ
+    path = write_ome(tmp_path / "cells.ome.tif", data)
+    before = set(bpy.data.objects)
+    assert bpy.ops.volray.import_volume(filepath=str(path)) == {"FINISHED"}
+    made = sorted(set(bpy.data.objects) - before, key=lambda o: o.name)
+    assert [o.name for o in made] == ["cells.ome DAPI", "cells.ome GFP"]
+    objects = modules("blender.volume_objects")
+    look = modules("core.look")
+    scene = bpy.context.scene
+    for k, obj in enumerate(made):
+        assert obj.data.is_sequence and obj.data.frame_duration == 3 and obj.data.frame_start == 1
+        for frame in (1, 2, 3):
+            scene.frame_set(frame)
+            graph = bpy.context.evaluated_depsgraph_get()
+            assert objects.volume_file(obj, graph)[0].endswith(f"_{frame:04d}.vdb")
+            vol = objects.voxels_of(obj, graph)
+            dense = vol.to_dense().data if vol.layout == "sparse" else vol.data
+            np.testing.assert_array_equal(dense, data[frame - 1, k].astype(np.float32))
+    scene.frame_set(1)
+    # each channel's first look is measured on its own voxels (its own value range), and its ramp is its own
+    ranges = [objects.voxels_of(o).value_range for o in made]
+    assert ranges[0][1] < 20000 <= ranges[1][0], ranges
+    looks = [look.preset_for(objects.voxels_of(o)).meta["first_look"] for o in made]
+    assert all("background_mode" in seen for seen in looks), looks
+    made[0].volray.transfer = "grayscale"
+    assert made[1].volray.transfer != "grayscale", "the ramp is each object's own"
+    assert len(list(cache.glob("*.vdb"))) == 6

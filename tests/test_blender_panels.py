@@ -506,8 +506,8 @@ CLI_TO_PANEL = {
     "repeats": "repeats", "device": "device",
 }
 #: Options the sidebar does not draw, each of which docs/blender.md must explain.
-CLI_ONLY = ("volumes", "grid", "raw_shape", "raw_dtype", "raw_endian", "raw_offset", "series", "resample", "out",
-            "json", "help")
+CLI_ONLY = ("volumes", "grid", "raw_shape", "raw_dtype", "raw_endian", "raw_offset", "series", "resample", "channel",
+            "frame", "out", "json", "help")
 
 
 def _panel_props(clean_scene) -> set[str]:

@@ -188,6 +188,9 @@ def test_integer_storage_with_a_narrow_window_far_from_zero_skips_nothing_visibl
 @needs_openvdb
 def test_an_integer_grid_renders_the_same_on_both_layouts(renderer, tmp_path):
     vdb = vdb_io.openvdb_module()
+    if not hasattr(vdb, "Int32Grid"):
+        pytest.skip("this OpenVDB module (Debian's pyopenvdb: Blender 4.2's environment) writes no int grids; "
+                    "the other environments run this")
     grid = vdb.Int32Grid()
     labels = np.zeros((20, 18, 30), np.int32)
     labels[3:12, 4:15, 5:25] = 3

@@ -190,6 +190,12 @@ def test_vector_grid_refused_and_int_grid_read(tmp_path):
     vec = vdb.Vec3SGrid()
     vec.copyFromArray(np.ones((2, 3, 4, 3), np.float32))
     vec.name = "vel"
+    if not hasattr(vdb, "Int32Grid"):  # Debian's pyopenvdb (Blender 4.2's environment) has float, bool, vec3s
+        path = str(tmp_path / "vector.vdb")
+        vdb.write(path, [vec])
+        with pytest.raises(ReaderError, match="vector grid"):
+            read_vdb(path, grid="vel")
+        return
     ints = vdb.Int32Grid()
     ints.copyFromArray(np.arange(24, dtype=np.int32).reshape(2, 3, 4) + 1)
     ints.name = "labels"
@@ -328,6 +334,12 @@ def test_hydrogen_nan_counted_and_negatives_kept():
 
 @needs_data
 def test_double_grid_stays_float64():
+    entries = list_vdb_grids(DATA / "smoke_double.vdb")
+    if "listed_by" in entries[0]:  # a module without double grids: listed from the header, refused with why
+        assert entries[0]["type"] == "double" and entries[0]["active_voxels"] > 0
+        with pytest.raises(ReaderError, match=r"is a double grid, which this OpenVDB module .* cannot load"):
+            read_vdb(DATA / "smoke_double.vdb")
+        return
     vol = read_both(DATA / "smoke_double.vdb")
     assert vol.data.dtype == np.float64 and vol.info["value_type"] == "double"
     assert vol.data.shape == (64, 64, 128)

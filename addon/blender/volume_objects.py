@@ -71,6 +71,10 @@ def create_volume_object(context, plan: ImportPlan, scale: float) -> bpy.types.O
         data.grids.load()
         if not data.grids.is_loaded:
             raise VolrayError(f"Blender could not load {plan.vdb_path}: {data.grids.error_message}")
+        if plan.frames:  # a time series: Blender's volume sequence, file f at scene frame f, the last held after
+            # (set after the first file is loaded: the datablock's own frame is 0 until the depsgraph evaluates it)
+            data.is_sequence = True
+            data.frame_start, data.frame_duration, data.sequence_mode = 1, len(plan.frames), "EXTEND"
         names = list(data.grids.keys())
         if 0 <= index < len(names) and names[index] == plan.grid:
             data.grids.active_index = index  # Blender lists grids in file order, same names included

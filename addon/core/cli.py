@@ -12,7 +12,8 @@ three share options, output and errors:
 
 The JSON is ``docs/results-format.md``'s.  A VOLUME is a file or folder a Volray reader accepts
 (``--raw-*`` give a headerless raw file its layout, ``--grid`` picks a VDB grid, ``--series`` a DICOM
-series and ``--resample`` resamples one with uneven gaps), or
+series and ``--resample`` resamples one with uneven gaps, ``--channel`` and ``--frame`` a TIFF's channel
+and time point), or
 ``sample:NAME[:N]`` for a generated sample.  Bad input ends with one line on stderr and exit status
 2 (a DICOM folder of several series without ``--series``: that line, then one per series), and nothing
 is written (a device named that is not there counts as bad input); a kernel the OpenCL driver fails to
@@ -57,6 +58,10 @@ def _volume_options(parser: argparse.ArgumentParser) -> None:
                              "folder without --series prints, its SeriesInstanceUID or its description)")
     parser.add_argument("--resample", action="store_true",
                         help="resample a DICOM series with uneven slice gaps onto its usual gap (else refused)")
+    parser.add_argument("--channel", default=None, metavar="INDEX|NAME",
+                        help="which channel of a multi-channel TIFF (OME-TIFF, ImageJ hyperstack)")
+    parser.add_argument("--frame", type=int, default=None,
+                        help="which time point of a TIFF, volume of a 4-D NIfTI or of an MRC volume stack")
     parser.add_argument("--device", default=None, help="gpu, cpu, P:D or a device-name substring")
 
 
@@ -132,14 +137,21 @@ def parse_camera(text: str, projection: str, fov: float):
 
 
 def reader_options(path: str, args) -> dict:
-    """The options the reader of ``path`` takes from the command line (``--grid`` for VDB, ``--raw-*``)."""
+    """The options the reader of ``path`` takes from the command line (``--grid`` for VDB, ``--raw-*``,
+    ``--series`` and ``--resample`` for DICOM, ``--channel`` and ``--frame``)."""
     from .volumes.readers import detect_format
 
     fmt = detect_format(path)
     if fmt == "vdb" and args.grid:
         return {"grid": args.grid}
+    options = {}
+    if args.frame is not None and fmt in ("tiff", "nifti", "mrc"):
+        options["frame"] = args.frame
+    if fmt == "tiff" and args.channel is not None:
+        options["channel"] = int(args.channel) if args.channel.strip().isdigit() else args.channel
     if fmt == "dicom":
-        options = {"resample": True} if args.resample else {}
+        if args.resample:
+            options["resample"] = True
         if args.series is not None:  # digits are the listing's index; anything else a UID or description
             options["series"] = int(args.series) if args.series.strip().isdigit() else args.series
         return options
@@ -148,7 +160,7 @@ def reader_options(path: str, args) -> dict:
             raise VolrayError(f"{path} is a headerless raw file: give --raw-shape Z Y X (and --raw-dtype)")
         return {"shape": tuple(args.raw_shape), "dtype": args.raw_dtype, "endian": args.raw_endian,
                 "offset": args.raw_offset}
-    return {}
+    return options
 
 
 def load_volumes(specs: list[str], args):

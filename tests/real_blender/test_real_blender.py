@@ -164,9 +164,12 @@ def test_every_format_evic_render_benchmark_export_save_and_reopen(installed):
     report = json.loads((OUT / "workflow" / "workflow.json").read_text())
     assert not report["errors"], "\n".join(report["errors"])
     formats = report["formats"]
-    assert sorted(formats) == ["dicom", "mrc", "nifti", "npy", "npz", "nrrd", "raw", "tiff", "tiff_folder", "vdb"]
+    assert sorted(formats) == ["dicom", "dicomdir", "mrc", "nifti", "npy", "npz", "nrrd", "raw", "tiff", "tiff_folder",
+                               "vdb"]
     for fmt, seen in formats.items():
         assert seen.get("shape") == [20, 24, 28] and seen["max_abs_difference"] == 0.0, (fmt, seen)
+    assert report["channels"] == {name: {"sequence": True, "frames": 2, "max_abs_difference": 0.0}
+                                  for name in ("cells.ome DAPI", "cells.ome GFP")}, report["channels"]
     assert report["evic"]["operator"] > 0 and report["evic"]["operator"] == pytest.approx(report["evic"]["numpy"],
                                                                                           rel=1e-6)
     alphas = {variant: seen["alpha_mean"] for variant, seen in report["render"].items()}

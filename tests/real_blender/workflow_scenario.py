@@ -68,6 +68,7 @@ def write_formats(data: np.ndarray) -> dict[str, tuple[Path, dict]]:
     files["tiff_folder"] = (folder, {})
     files["dicom"] = (write_dicom(data, FILES / "dicom"), {})
     files["mrc"] = (write_mrc(data, FILES / "shell.mrc"), {})
+    files["dicomdir"] = (write_dicomdir(FILES / "dicom", FILES / "disc"), {})
     vdb_io = module("core.volumes.vdb_io")
     volume_module = module("core.volumes.volume")
     vdb_io.write_vdb(volume_module.Volume(data.astype(np.float32), name="shell"), FILES / "shell.vdb")
@@ -86,6 +87,49 @@ def write_mrc(data: np.ndarray, path: Path) -> Path:
     return path
 
 
+def write_dicomdir(series: Path, disc: Path) -> Path:
+    """The series as a DICOM file-set (a disc's layout: pydicom's folders and the DICOMDIR that names them)."""
+    import pydicom
+    from pydicom.fileset import FileSet
+
+    fileset = FileSet()
+    for path in sorted(series.iterdir()):
+        fileset.add(pydicom.dcmread(path))
+    fileset.write(disc)
+    return disc / "DICOMDIR"
+
+
+def write_channels(data: np.ndarray, path: Path) -> tuple[Path, np.ndarray]:
+    """A 2-channel OME-TIFF of 2 time points, (t, c, z, y, x): channel c at time t is data + 100 c + 10 t."""
+    import tifffile
+
+    stack = np.stack([np.stack([data + 100 * c + 10 * t for c in range(2)]) for t in range(2)]).astype(np.uint16)
+    tifffile.imwrite(path, stack, ome=True, metadata={"axes": "TCZYX", "Channel": {"Name": ["DAPI", "GFP"]},
+                                                     "PhysicalSizeX": 0.5, "PhysicalSizeY": 0.5,
+                                                     "PhysicalSizeZ": 1.0})
+    return path, stack
+
+
+def import_channels(data: np.ndarray) -> dict:
+    """The OME-TIFF through the import: an object per channel, each a sequence; each frame's voxels."""
+    path, stack = write_channels(data, FILES / "cells.ome.tif")
+    before = set(bpy.data.objects)
+    assert bpy.ops.volray.import_volume(filepath=str(path)) == {"FINISHED"}
+    made = sorted(set(bpy.data.objects) - before, key=lambda o: o.name)
+    objects = module("blender.volume_objects")
+    seen = {}
+    for c, obj in enumerate(made):
+        worst = 0.0
+        for frame in (1, 2):
+            bpy.context.scene.frame_set(frame)
+            values = dense(objects.voxels_of(obj, bpy.context.evaluated_depsgraph_get()))
+            worst = max(worst, float(np.abs(values - stack[frame - 1, c]).max()))
+        seen[obj.name] = {"sequence": bool(obj.data.is_sequence), "frames": int(obj.data.frame_duration),
+                          "max_abs_difference": worst}
+    bpy.context.scene.frame_set(1)
+    return seen
+
+
 def write_dicom(data: np.ndarray, folder: Path) -> Path:
     """A CT series, one slice per file (rescale 1, intercept 0: the stored values are the voxels)."""
     from pydicom.dataset import Dataset, FileMetaDataset
@@ -102,6 +146,7 @@ def write_dicom(data: np.ndarray, folder: Path) -> Path:
         ds.file_meta = meta
         ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
         ds.Modality, ds.SeriesInstanceUID, ds.SeriesNumber, ds.StudyInstanceUID = "CT", series, 1, "1.2.3"
+        ds.PatientID, ds.PatientName, ds.StudyID, ds.StudyDate, ds.StudyTime = "P1", "Test", "1", "20260101", "1200"
         ds.InstanceNumber = k + 1
         ds.ImagePositionPatient = [0.0, 0.0, float(k)]
         ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
@@ -143,6 +188,10 @@ def main() -> None:
         except Exception as exc:  # noqa: BLE001 - recorded; the test names the format that failed
             REPORT["formats"][fmt] = {"error": f"{exc!r}"}
             REPORT["errors"].append(f"{fmt}: {traceback.format_exc()}")
+    try:
+        REPORT["channels"] = import_channels(data)
+    except Exception:  # noqa: BLE001 - recorded; the test says the channel import failed
+        REPORT["errors"].append(f"channels: {traceback.format_exc()}")
     obj = None
     for path in EXTRA:
         obj, voxels = import_file(Path(path), {})

@@ -24,7 +24,7 @@ def dicom_folder(path: str) -> str | None:
     """The DICOM folder a chosen path (a folder, a slice or a DICOMDIR) stands for; None when it is not one."""
     import os
 
-    from ...core.volumes.readers import detect_format
+    from ...core.volumes import detect_format
 
     if not path:
         return None
@@ -56,8 +56,7 @@ def series_items(self, context):
         return [_AUTO_SERIES]
     cached = _SERIES_ITEMS.get(folder)
     if cached is None or cached[0] != stamp:
-        from ...core.volumes.readers import list_grids
-        from ...core.volumes.readers.dicom import series_line
+        from ...core.volumes import list_grids, series_line
 
         try:
             listing = list_grids(folder, format="dicom")
@@ -122,7 +121,7 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
         raw.prop(self, "raw_offset")
 
     def execute(self, context):
-        from ...core.volumes import prepare_import
+        from ...core.volumes import prepare_imports
         from ..volume_objects import cache_dir, create_volume_object
 
         path = self.filepath
@@ -149,17 +148,45 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
                     options["series"] = int(choice) if choice.isdigit() else choice
                 if self.resample:
                     options["resample"] = True
-            plan = prepare_import(bpy.path.abspath(path), cache_dir(context), **options)
-            scale = self.scale or (0.01 if max(plan.volume.extent) > 20.0 else 1.0)
-            obj = create_volume_object(context, plan, scale)
+            plans = prepare_imports(bpy.path.abspath(path), cache_dir(context), progress=_progress(context),
+                                    **options)
         except Exception as exc:  # noqa: BLE001 - every failure becomes one report, nothing left behind
+            return report_error(self, exc)
+        finally:
+            context.window_manager.progress_end()
+        objects = []
+        try:
+            scale = self.scale or (0.01 if max(plans[0].volume.extent) > 20.0 else 1.0)
+            for plan in plans:  # one object per channel of a microscopy stack, else one
+                objects.append(create_volume_object(context, plan, scale))
+        except Exception as exc:  # noqa: BLE001 - all or nothing: the channels made so far go too
+            for obj in objects:
+                data = obj.data
+                bpy.data.objects.remove(obj)
+                bpy.data.volumes.remove(data)
+            for plan in plans:
+                plan.discard()
             return report_error(self, exc)
         for selected in context.selected_objects:
             selected.select_set(False)
-        obj.select_set(True)
-        context.view_layer.objects.active = obj
-        self.report({"INFO"}, import_summary(plan))
+        for obj in objects:
+            obj.select_set(True)
+        context.view_layer.objects.active = objects[0]
+        self.report({"INFO"}, " | ".join(import_summary(plan) for plan in plans))
         return {"FINISHED"}
+
+
+def _progress(context):
+    """The import's progress in the window manager (its files written, of all)."""
+    started = []
+
+    def tell(done: int, total: int) -> None:
+        if not started:
+            context.window_manager.progress_begin(0, total)
+            started.append(True)
+        context.window_manager.progress_update(done)
+
+    return tell
 
 
 def import_summary(plan) -> str:

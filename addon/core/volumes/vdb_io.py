@@ -145,11 +145,13 @@ def list_vdb_grids(path: str) -> list[dict]:
         ``active_voxels``, ``bbox`` (index-space ``[min, max]``), ``voxel_size``.
     """
     path = check_file(path, ".vdb file")
-    check_layout(path)
+    layout = check_layout(path)
     vdb = openvdb_module()
     try:
         grids = vdb.readAllGridMetadata(path)
     except Exception as exc:  # noqa: BLE001 - OSError "not a VDB file", RuntimeError on truncated streams...
+        if layout and _unsupported_type(exc):
+            return _listed_by_layout(layout)
         raise ReaderError(f"{path} is not a readable OpenVDB file ({describe(exc)}); re-export it") from None
     out = []
     for index, grid in enumerate(grids):
@@ -174,6 +176,32 @@ def list_vdb_grids(path: str) -> list[dict]:
     if not out:
         raise ReaderError(f"{path} holds no grids; export a density grid")
     return out
+
+
+def _unsupported_type(exc: Exception) -> bool:
+    """Whether the OpenVDB module refused a grid type it was built without (Debian's ``pyopenvdb`` has no
+    double or point data grids: "Tree_double_5_4_3 is not a supported OpenVDB grid type")."""
+    return isinstance(exc, TypeError) and "not a supported OpenVDB grid type" in str(exc)
+
+
+def _listed_by_layout(layout: list[dict]) -> list[dict]:
+    """:func:`list_vdb_grids`' entries from the header walk, where the module cannot list a grid's type:
+    enough to choose a grid and to refuse a point or vector grid with its own message."""
+    out = []
+    for index, grid in enumerate(layout):
+        meta = grid["metadata"]
+        out.append({"name": grid["name"], "index": index, "class": str(meta.get("class", "unknown")),
+                    "type": grid["type"], "active_voxels": int(meta.get("file_voxel_count", -1)),
+                    "bbox": [list(meta.get("file_bbox_min", ())), list(meta.get("file_bbox_max", ()))],
+                    "voxel_size": None, "listed_by": "the file's header (the OpenVDB module lacks its type)"})
+    return out
+
+
+def module_lacks(path: str, entry: dict, exc: Exception) -> ReaderError:
+    """The error for a grid whose type the OpenVDB module was built without."""
+    return ReaderError(f"grid '{entry['name']}' of {path} is a {entry['type']} grid, which this OpenVDB module "
+                       f"({openvdb_module().__name__}, built without that type) cannot load; save it as a float grid, "
+                       "or use Blender 4.4 or later, whose module reads it")
 
 
 @guarded
@@ -324,6 +352,8 @@ def _load(path: str, entry: dict, entries: list[dict]):
         grids, _ = vdb.readAll(path)
         return grids[entry["index"]]
     except Exception as exc:  # noqa: BLE001 - truncated or corrupt tree data
+        if _unsupported_type(exc):
+            raise module_lacks(path, entry, exc) from None
         raise ReaderError(
             f"could not read grid '{entry['name']}' of {path} ({describe(exc)}); the file may be damaged"
         ) from None

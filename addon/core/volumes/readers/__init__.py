@@ -26,7 +26,7 @@ _FORMATS = {
     "nifti": (".nifti", "read_nifti", None, "NIfTI"),
     "nrrd": (".nrrd", "read_nrrd", None, "NRRD"),
     "dicom": (".dicom", "read_dicom", "list_dicom_series", "DICOM series"),
-    "tiff": (".tiff", "read_tiff", None, "TIFF stack"),
+    "tiff": (".tiff", "read_tiff", "list_tiff_channels", "TIFF stack"),
     "mrc": (".mrc", "read_mrc", None, "MRC map"),
     "npy": (".arrays", "read_npy", None, "NumPy .npy"),
     "npz": (".arrays", "read_npz", "list_npz_arrays", "NumPy .npz"),
@@ -107,8 +107,8 @@ def read_volume(path: str, **options) -> Volume:
     **options
         ``format`` forces a format (e.g. ``format="raw"`` for a ``.dat`` file);
         the rest go to the reader: ``name`` for all; ``frame``, ``canonical``
-        (NIfTI); ``frame`` (MRC); ``series`` (DICOM); ``spacing``, ``origin`` (TIFF, npy, npz,
-        raw); ``key`` (npz); ``shape``, ``dtype``, ``endian``, ``offset``
+        (NIfTI); ``frame`` (MRC); ``series``, ``resample`` (DICOM); ``channel``, ``frame`` (TIFF);
+        ``spacing``, ``origin`` (TIFF, npy, npz, raw); ``key`` (npz); ``shape``, ``dtype``, ``endian``, ``offset``
         (raw); ``grid``, ``index``, ``levelset`` (VDB).  See ``docs/formats.md``.
 
     Returns
@@ -146,7 +146,7 @@ def read_volume(path: str, **options) -> Volume:
 
 
 def list_grids(path: str, format: str | None = None) -> list[dict]:
-    """List what can be chosen inside a file: VDB grids, npz arrays, DICOM series.
+    """List what can be chosen inside a file: VDB grids, npz arrays, DICOM series, TIFF channels.
 
     Returns
     -------

@@ -85,6 +85,9 @@ _FIXED = {
     "mat4s": 64,
     "mat4d": 128,
 }
+#: The metadata values :meth:`_Reader.metadata` decodes (struct formats, little-endian).
+_PLAIN = {"bool": "?", "int32": "i", "int64": "q", "float": "f", "double": "d", "vec3i": "3i", "vec3s": "3f",
+          "vec3d": "3d"}
 
 
 class _Reader:
@@ -115,12 +118,14 @@ class _Reader:
         except UnicodeDecodeError:
             raise ReaderError(f"{self.path} is damaged: {what} is not valid text; re-export it") from None
 
-    def metadata(self, what: str) -> None:
+    def metadata(self, what: str) -> dict:
+        """Check one metadata block; its plain values by name (strings, numbers, integer triples)."""
         count = self.number("i", f"{what} count")
         if not 0 <= count <= _MAX_ENTRIES:
             raise ReaderError(f"{self.path} is damaged: {what} claims {count} entries; re-export it")
+        values = {}
         for _ in range(count):
-            self.string(f"{what} name")
+            name = self.string(f"{what} name")
             kind = self.string(f"{what} type")
             size = self.number("i", f"{what} value size")
             value = self.bytes(size, f"{what} value")
@@ -129,9 +134,13 @@ class _Reader:
             if kind in _FIXED and size != _FIXED[kind]:
                 self.damaged(f"{what} '{kind}' value of {size} bytes")
             if kind == "string":
-                self.text(value, f"{what} string value")
+                values[name] = self.text(value, f"{what} string value")
             elif kind == "__delayedload":
                 self.delayed_load(value, what)
+            elif kind in _PLAIN and len(value) == struct.calcsize("<" + _PLAIN[kind]):
+                unpacked = struct.unpack("<" + _PLAIN[kind], value)
+                values[name] = unpacked[0] if len(unpacked) == 1 else list(unpacked)
+        return values
 
     def delayed_load(self, value: bytes, what: str) -> None:
         """Check OpenVDB's per-leaf delayed-load table: its leaf count sizes two allocations."""
@@ -167,8 +176,17 @@ class _Reader:
         raise ReaderError(f"{self.path} is damaged: {what} is impossible; re-export it")
 
 
-def check_layout(path: str) -> None:
+def check_layout(path: str) -> list[dict]:
     """Refuse a ``.vdb`` file whose header lengths or grid offsets are impossible.
+
+    Returns
+    -------
+    list of dict
+        What the walk saw of each grid, in file order: ``name``, ``tree`` (``Tree_float_5_4_3``...),
+        ``type`` (its value type, ``float``, ``double``, ``ptdataidx32``...) and ``metadata`` (its plain
+        values: ``class``, ``file_voxel_count``, ``file_bbox_min``...); empty for a stream without grid
+        offsets. What an OpenVDB module without some grid type cannot list (Debian's ``pyopenvdb``
+        has no double or point grids).
 
     Raises
     ------
@@ -202,18 +220,17 @@ def check_layout(path: str) -> None:
         r.bytes(36, "file UUID")
         r.metadata("file metadata")
         if not offsets:
-            return  # a stream without offsets: grids follow one another, nothing to seek to
+            return []  # a stream without offsets: grids follow one another, nothing to seek to
         grids = r.number("i", "grid count")
         if not 0 <= grids <= _MAX_ENTRIES:
             raise ReaderError(f"{path} is damaged: it claims {grids} grids; re-export it")
-        for index in range(grids):
-            _check_grid(r, index, version >= _PER_GRID_COMPRESSION)
+        return [_check_grid(r, index, version >= _PER_GRID_COMPRESSION) for index in range(grids)]
 
 
-def _check_grid(r: _Reader, index: int, flags: bool) -> None:
+def _check_grid(r: _Reader, index: int, flags: bool) -> dict:
     """One descriptor and the head of its grid block; leaves the reader at the next descriptor."""
     what = f"grid {index}"
-    r.string(f"{what} name")
+    name = r.string(f"{what} name")
     tree = r.string(f"{what} type")
     parent = r.string(f"{what} instance parent")
     start = r.fh.tell()
@@ -223,7 +240,7 @@ def _check_grid(r: _Reader, index: int, flags: bool) -> None:
     r.fh.seek(grid_pos)
     if flags:
         r.bytes(4, f"{what} compression flags")
-    r.metadata(f"{what} metadata")
+    meta = r.metadata(f"{what} metadata")
     transform = r.string(f"{what} transform type")
     if r.fh.tell() > block_pos:
         r.damaged(f"{what} metadata running into its data")
@@ -231,6 +248,10 @@ def _check_grid(r: _Reader, index: int, flags: bool) -> None:
     if not parent and transform in _MAP_BYTES and value:
         _check_root(r, what, _MAP_BYTES[transform], value, block_pos)
     r.fh.seek(end_pos)
+    # OpenVDB's unique names end in "\x1e" and a number when several grids share one name
+    parts = tree.split("_")
+    return {"name": name.split("\x1e")[0], "tree": tree, "metadata": meta,
+            "type": parts[1] if len(parts) > 2 and parts[0] == "Tree" else tree}
 
 
 def _check_root(r: _Reader, what: str, map_bytes: int, value: int, block_pos: int) -> None:
