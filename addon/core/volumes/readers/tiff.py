@@ -63,10 +63,13 @@ def read_tiff_stack(path: str) -> TiffStack:
 
 @guarded
 def list_tiff_channels(path: str) -> list[dict]:
-    """The channels of a TIFF: ``name``, ``index``, ``frames`` (time points) and ``shape`` (z, y, x)."""
-    stack = read_tiff_stack(path)
-    return [{"name": name, "index": k, "frames": stack.frames, "shape": list(stack.data.shape[2:])}
-            for k, name in enumerate(stack.channels)]
+    """The channels of a TIFF: ``name``, ``index``, ``frames`` (time points) and ``shape`` (z, y, x), from
+    its header alone (no pixels are read)."""
+    if os.path.isdir(os.fspath(path)):
+        stack = read_tiff_stack(path)
+        return [{"name": "channel 0", "index": 0, "frames": 1, "shape": list(stack.data.shape[2:])}]
+    shape, names, _spacing, _info = _read_file(check_file(path, "TIFF file"), pixels=False)
+    return [{"name": name, "index": k, "frames": shape[0], "shape": list(shape[2:])} for k, name in enumerate(names)]
 
 
 @guarded
@@ -140,8 +143,9 @@ def channel_volume(stack: TiffStack, k: int, frame: int, path, spacing, origin, 
                        name=name)
 
 
-def _read_file(path: str) -> TiffStack:
-    """Every channel and time point of one TIFF file, ``(t, c, z, y, x)``, with its names and voxel size."""
+def _read_file(path: str, pixels: bool = True):
+    """Every channel and time point of one TIFF file, ``(t, c, z, y, x)``, with its names and voxel size (a
+    :class:`TiffStack`); with ``pixels`` False its ``(t, c, z, y, x)`` shape, names, voxel size and info alone."""
     import tifffile
 
     try:
@@ -149,8 +153,8 @@ def _read_file(path: str) -> TiffStack:
             pages = len(tif.pages)
             series = tif.series[0]
             check_voxels(series.shape or (0,), path)
-            axes = str(series.axes)
-            data = np.asarray(series.asarray())
+            axes, stored = str(series.axes), tuple(int(n) for n in series.shape)
+            data = np.asarray(series.asarray()) if pixels else None
             ome = tif.ome_metadata if tif.is_ome else None
             imagej = tif.imagej_metadata if tif.is_imagej else None
             resolution = _page_resolution(tif.pages[0])
@@ -158,7 +162,10 @@ def _read_file(path: str) -> TiffStack:
         raise
     except Exception as exc:  # noqa: BLE001 - TiffFileError, ValueError, struct.error... on corrupt files
         raise ReaderError(f"{path} is not a readable TIFF ({describe(exc)}); re-export it") from None
-    data = _to_tczyx(data, path, axes)
+    kept, letters = _axes_of(stored, path, axes)
+    shape = tuple(kept[letters.index(a)] if a in letters else 1 for a in "TCZYX")
+    if data is not None:
+        data = _to_tczyx(data, kept, letters)
     names, spacing, source = None, None, None
     if ome:
         names, spacing = _ome_metadata(ome)
@@ -167,25 +174,23 @@ def _read_file(path: str) -> TiffStack:
         z = float(imagej.get("spacing", 1.0) or 1.0)
         spacing = (resolution[0], resolution[1], z) if z > 0 else None
         source = f"ImageJ resolution and spacing ({imagej.get('unit', 'no unit')})" if spacing else None
-    channels = data.shape[1]
+    channels = shape[1]
     if not names or len(names) != channels:
         names = [f"channel {k}" for k in range(channels)]
     info = {"source": "file", "pages": pages, "axes": axes}
     if source:
         info["spacing_source"] = source
-    return TiffStack(data, names, spacing, info)
+    return TiffStack(data, names, spacing, info) if pixels else (shape, names, spacing, info)
 
 
-def _to_tczyx(data: np.ndarray, path: str, axes: str) -> np.ndarray:
-    """The series as ``(t, c, z, y, x)``: size-1 axes dropped, a plain page axis read as z; colour and
-    single images refused."""
-    shape = data.shape
-    if len(axes) != data.ndim:
+def _axes_of(shape: tuple, path: str, axes: str) -> tuple[list[int], str]:
+    """The series' sizes without its size-1 axes and their letters (a plain page axis read as z); colour
+    and single images refused."""
+    if len(axes) != len(shape):
         raise ReaderError(f"{path} has shape {shape} but axes {axes}; re-export it")
     if "S" in axes and shape[axes.index("S")] > 1:
         raise ReaderError(f"{path} is a colour image ({axes} {shape}); convert it to grayscale")
     keep = [(a, n) for a, n in zip(axes, shape) if n > 1 or a in "YX"]
-    data = data.reshape([n for _, n in keep])
     letters = "".join(a for a, _ in keep)
     pages = [a for a in letters if a in _PAGE_AXES]
     if "Z" not in letters and len(pages) == 1:
@@ -195,6 +200,12 @@ def _to_tczyx(data: np.ndarray, path: str, axes: str) -> np.ndarray:
     if set(letters) - set("TCZYX") or len(set(letters)) != len(letters):
         raise ReaderError(f"{path} has shape {shape} ({axes}); Volray reads stacks of pages with channels (C) and "
                           "time points (T)")
+    return [n for _, n in keep], letters
+
+
+def _to_tczyx(data: np.ndarray, kept: list[int], letters: str) -> np.ndarray:
+    """The series' pixels as ``(t, c, z, y, x)`` (:func:`_axes_of`'s sizes and letters)."""
+    data = data.reshape(kept)
     for missing in "TC":
         if missing not in letters:
             data, letters = data[None], missing + letters
