@@ -111,7 +111,7 @@ def test_a_gap_names_the_slice_after_it_or_is_resampled_when_asked(tmp_path):
     # seven slices 2.5 mm apart again; the missing one is the mean of its neighbours, exactly (linear data)
     assert volume.data.shape == (7, 4, 5) and volume.spacing[2] == pytest.approx(2.5)
     np.testing.assert_allclose(volume.data[:, 0, 0], 100 + 10 * z, rtol=0, atol=1e-4)
-    assert volume.info["resampled"].startswith("resampled: 6 slices with gaps 2.5 to 5 mm (the largest before "
+    assert volume.info["resampled"].startswith("resampled: 6 slices with gaps 2.5 to 5 mm (the most uneven before "
                                                "slice4) onto 7 slices 2.5 mm apart")
     assert main(["evic", str(tmp_path / "gap")]) == 2
     assert main(["evic", str(tmp_path / "gap"), "--resample"]) == 0

@@ -392,7 +392,7 @@ def _geometry(uid: str, heads: list, resample: bool = False) -> dict:
             targets = depth[0] + usual * np.arange(count)
             dz = usual
             resampled = (f"resampled: {len(heads)} slices with gaps {gaps.min():.4g} to {gaps.max():.4g} mm (the "
-                         f"largest before {os.path.basename(after)}) onto {count} slices {usual:.4g} mm apart, "
+                         f"most uneven before {os.path.basename(after)}) onto {count} slices {usual:.4g} mm apart, "
                          "linearly between the nearest two")
     else:
         dz = _float(first.get("SpacingBetweenSlices")) or _float(first.get("SliceThickness")) or 1.0

@@ -79,6 +79,7 @@ def read_mrc(path: str, frame: int = 0, name: str | None = None) -> Volume:
                           "grid first (ChimeraX: volume resample)")
     with _open(mrcfile, path) as mrc:
         data = np.asarray(mrc.data)
+        original = str(data.dtype)
         if data.dtype == np.float16:  # mode 12: the device reads float32
             data = data.astype(np.float32)
         stack = int(header.ispg) in VOLUME_STACK_ISPG and data.ndim == 4
@@ -101,7 +102,7 @@ def read_mrc(path: str, frame: int = 0, name: str | None = None) -> Volume:
     origin, origin_from = _origin(header, order, spacing)
     mean, rms, stats_from = _statistics(header, data)
     info = {
-        "original_dtype": str(data.dtype),
+        "original_dtype": original,
         "stored_range": value_range(data),
         "mode": mode,
         "axis_order": {"MAPC": order[0], "MAPR": order[1], "MAPS": order[2]},
