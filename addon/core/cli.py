@@ -148,12 +148,12 @@ def reader_options(path: str, args) -> dict:
     if args.frame is not None and fmt in ("tiff", "nifti", "mrc"):
         options["frame"] = args.frame
     if fmt == "tiff" and args.channel is not None:
-        options["channel"] = int(args.channel) if args.channel.strip().isdigit() else args.channel
+        options["channel"] = _index_or_name(args.channel)
     if fmt == "dicom":
         if args.resample:
             options["resample"] = True
-        if args.series is not None:  # digits are the listing's index; anything else a UID or description
-            options["series"] = int(args.series) if args.series.strip().isdigit() else args.series
+        if args.series is not None:
+            options["series"] = _index_or_name(args.series)
         return options
     if fmt == "raw":
         if args.raw_shape is None:
@@ -161,6 +161,12 @@ def reader_options(path: str, args) -> dict:
         return {"shape": tuple(args.raw_shape), "dtype": args.raw_dtype, "endian": args.raw_endian,
                 "offset": args.raw_offset}
     return options
+
+
+def _index_or_name(text: str) -> int | str:
+    """``--series`` and ``--channel``: digits are an index in the file's listing, anything else a name
+    (a UID, a description, a channel's name)."""
+    return int(text) if text.strip().isdigit() else text
 
 
 def load_volumes(specs: list[str], args):
